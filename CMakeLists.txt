@@ -1,0 +1,59 @@
+cmake_minimum_required(VERSION 3.25)
+project(dgmap VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+
+option(DGMAP_WITH_ROS "Build the ROS 1 bag reader and node when Debian's ROS packages are found" ON)
+
+# Warnings as errors on our own targets only (dependencies' headers are system includes).
+add_library(dgmap_warnings INTERFACE)
+target_compile_options(dgmap_warnings INTERFACE -Wall -Wextra -Wpedantic -Werror)
+
+enable_testing()
+find_package(GTest REQUIRED)
+find_package(Threads REQUIRED)
+
+# Adds a GoogleTest executable registered with ctest. Usage: dgmap_test(NAME SOURCES... LIBS ...)
+# Tests find the datasets and the source tree through testing/paths.h (DGMAP_DATASETS overrides).
+function(dgmap_test name)
+  cmake_parse_arguments(ARG "" "" "SOURCES;LIBS" ${ARGN})
+  add_executable(${name} ${ARG_SOURCES})
+  target_link_libraries(${name} PRIVATE ${ARG_LIBS} GTest::gtest GTest::gtest_main dgmap_warnings)
+  target_compile_definitions(${name} PRIVATE
+    DGMAP_DEFAULT_DATASETS="${DGMAP_DATASETS_DIR}"
+    DGMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+    DGMAP_BINARY_DIR="${PROJECT_BINARY_DIR}")
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES ENVIRONMENT "DGMAP_DATASETS=${DGMAP_DATASETS_DIR}")
+endfunction()
+include(GoogleTest)
+
+# Where the benchmark datasets live; overridable by the DGMAP_DATASETS environment variable.
+if(DEFINED ENV{DGMAP_DATASETS})
+  set(DGMAP_DATASETS_DIR "$ENV{DGMAP_DATASETS}")
+else()
+  set(DGMAP_DATASETS_DIR "${PROJECT_SOURCE_DIR}/../shared/datasets")
+endif()
+
+include_directories(${PROJECT_SOURCE_DIR}/src)
+
+# Everything the `dgmap` program links; each layer adds itself here.
+add_library(dgmap_app_libraries INTERFACE)
+
+add_subdirectory(src/geometry)
+add_subdirectory(src/grid)
+add_subdirectory(src/matching)
+add_subdirectory(src/filter)
+add_subdirectory(src/config)
+add_subdirectory(src/io)
+add_subdirectory(src/eval)
+add_subdirectory(src/sim)
+add_subdirectory(src/transport)
+add_subdirectory(src/apps)
+add_subdirectory(src/ros)
+add_subdirectory(bench)

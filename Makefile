@@ -1,0 +1,31 @@
+# Top-level entry points. Each target installs missing Debian packages first (scripts/install-deps).
+BUILD ?= build
+JOBS ?= $(shell nproc)
+# ROS tools and CMake's catkin lookup need Debian's python, not a pyenv one.
+export PATH := /usr/bin:$(PATH)
+
+.PHONY: all deps build demo test bench clean format
+
+all: build
+
+deps:
+	scripts/install-deps
+
+build: deps
+	cmake -S . -B $(BUILD) -DCMAKE_BUILD_TYPE=Release
+	cmake --build $(BUILD) -j $(JOBS)
+
+demo: build
+	scripts/demo
+
+test: build
+	scripts/run-tests $(BUILD)
+
+bench: build
+	scripts/bench $(BUILD)
+
+format:
+	clang-format -i $$(git ls-files '*.h' '*.cc')
+
+clean:
+	rm -rf $(BUILD) out

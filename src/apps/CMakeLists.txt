@@ -1,0 +1,12 @@
+find_package(CLI11 REQUIRED)
+# Every *_command.cc registers one sub-command of `dgmap` (see command.h).
+file(GLOB DGMAP_COMMAND_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_command.cc)
+add_library(dgmap_run run_pipeline.cc backend_factory.cc progress.cc)
+target_compile_definitions(dgmap_run PRIVATE DGMAP_VERSION="${PROJECT_VERSION}")
+target_link_libraries(dgmap_run PUBLIC dgmap_app_libraries PRIVATE dgmap_warnings)
+add_executable(dgmap dgmap_main.cc ${DGMAP_COMMAND_SOURCES})
+target_compile_definitions(dgmap PRIVATE DGMAP_VERSION="${PROJECT_VERSION}")
+target_link_libraries(dgmap PRIVATE dgmap_run dgmap_app_libraries CLI11::CLI11 dgmap_warnings)
+# The libraries the commands use; each layer's CMakeLists adds itself with
+# target_link_libraries(dgmap_app_libraries INTERFACE <target>).
+set_target_properties(dgmap PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})

@@ -1,0 +1,102 @@
+// `dgmap run LOG --out DIR`: SLAM over a CARMEN log or a ROS bag, writing the map, the trajectory,
+// the corrected log and stats.json.
+
+#include <sys/resource.h>
+
+#include <atomic>
+#include <chrono>
+#include <csignal>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <memory>
+#include <optional>
+
+#include "apps/command.h"
+#include "apps/progress.h"
+#include "apps/run_pipeline.h"
+
+namespace dgmap::apps {
+namespace {
+
+struct RunArguments {
+  std::string log;
+  std::string out;
+  std::string config;
+  std::optional<int> particles;
+  std::optional<std::uint64_t> seed;
+  std::vector<std::string> settings;  // name=value
+  std::string relations;
+  std::optional<std::uint64_t> max_scans;
+  std::string mode;
+  std::string workers;
+  std::optional<int> local_workers;
+  std::optional<int> spawn_workers;
+  std::string split;
+  io::LogReadOptions read;
+  bool quiet = false;
+};
+
+void Setup(CLI::App& program) {
+  auto arguments = std::make_shared<RunArguments>();
+  CLI::App* run = program.add_subcommand("run", "SLAM over a CARMEN log (.clf/.log/.gz) or a ROS 1 bag");
+  run->add_option("log", arguments->log, "input log")->required()->check(CLI::ExistingFile);
+  run->add_option("--out", arguments->out, "output directory (created)")->required();
+  run->add_option("--config", arguments->config, "YAML file of slam_gmapping parameters")->check(CLI::ExistingFile);
+  run->add_option("--particles", arguments->particles, "number of particles (default 30)");
+  run->add_option("--seed", arguments->seed, "random seed (default 0)");
+  run->add_option("--set", arguments->settings, "NAME=VALUE: any parameter by its slam_gmapping name");
+  run->add_option("--relations", arguments->relations, "ground-truth relations: evaluate into stats.json")
+      ->check(CLI::ExistingFile);
+  run->add_option("--max-scans", arguments->max_scans, "stop after this many scans of the log");
+  run->add_option("--mode", arguments->mode, "classical | threads | stateless | stateful");
+  run->add_option("--workers", arguments->workers, "comma-separated worker endpoints (tcp://HOST:PORT)");
+  run->add_option("--local-workers", arguments->local_workers, "matching threads on this computer");
+  run->add_option("--spawn-workers", arguments->spawn_workers, "start K worker processes on loopback");
+  run->add_option("--split", arguments->split, "stateful: auto or counts per worker, e.g. 10,10,10");
+  run->add_option("--scan-topic", arguments->read.bag.scan_topic, "bag: LaserScan topic");
+  run->add_option("--odom-topic", arguments->read.bag.odom_topic, "bag: Odometry topic");
+  run->add_flag("--odom-from-tf", arguments->read.bag.use_tf, "bag: odometry from /tf odom → base_link");
+  run->add_option("--base-frame", arguments->read.bag.base_frame, "bag: robot frame");
+  run->add_option("--odom-frame", arguments->read.bag.odom_frame, "bag: odometry frame");
+  run->add_option("--carmen-range-max", arguments->read.carmen.range_max, "CARMEN FLASER max range (m)");
+  run->add_flag("--quiet", arguments->quiet, "no progress output");
+  run->callback([arguments] {
+    RunRequest request;
+    request.log = arguments->log;
+    request.out = arguments->out;
+    request.read = arguments->read;
+    request.relations = arguments->relations;
+    request.max_scans = arguments->max_scans;
+    request.spawn_workers = arguments->spawn_workers.value_or(0);
+    config::Parameters& p = request.parameters;
+    if (!arguments->config.empty()) config::ApplyYamlFile(p, arguments->config);
+    for (const std::string& setting : arguments->settings) {
+      const auto equals = setting.find('=');
+      if (equals == std::string::npos) throw config::ParameterError("--set " + setting + ": expected NAME=VALUE");
+      config::SetParameter(p, setting.substr(0, equals), setting.substr(equals + 1), "--set");
+    }
+    if (arguments->particles) config::SetParameter(p, "particles", std::to_string(*arguments->particles), "--particles");
+    if (arguments->seed) config::SetParameter(p, "seed", std::to_string(*arguments->seed), "--seed");
+    if (!arguments->mode.empty()) config::SetParameter(p, "mode", arguments->mode, "--mode");
+    if (!arguments->workers.empty()) config::SetParameter(p, "workers", arguments->workers, "--workers");
+    if (arguments->local_workers)
+      config::SetParameter(p, "local_workers", std::to_string(*arguments->local_workers), "--local-workers");
+    if (!arguments->split.empty()) config::SetParameter(p, "split", arguments->split, "--split");
+    request.progress = Progress::DetectStyle(stderr, arguments->quiet);
+    const RunSummary summary = RunSlam(request);
+    if (!arguments->quiet) {
+      std::fprintf(stderr, "dgmap run: %llu scans read, %llu processed in %.2f s of SLAM (%.1f ms per processed scan); outputs in %s\n",
+                   static_cast<unsigned long long>(summary.scans_read),
+                   static_cast<unsigned long long>(summary.scans_processed), summary.slam_seconds,
+                   summary.scans_processed ? 1000.0 * summary.slam_seconds / static_cast<double>(summary.scans_processed) : 0.0,
+                   arguments->out.c_str());
+    }
+    if (summary.interrupted) throw std::runtime_error("interrupted: outputs hold the scans processed so far");
+  });
+}
+
+const CommandRegistration registration{"run", Setup};
+
+}  // namespace
+}  // namespace dgmap::apps

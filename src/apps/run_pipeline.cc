@@ -1,0 +1,160 @@
+#include "apps/run_pipeline.h"
+
+#include <sys/resource.h>
+
+#include <atomic>
+#include <chrono>
+#include <csignal>
+#include <fstream>
+
+#include <nlohmann/json.hpp>
+
+#include "apps/backend_factory.h"
+#include "eval/metric.h"
+#include "eval/trajectory_io.h"
+#include "filter/slam_session.h"
+#include "io/carmen_writer.h"
+#include "io/map_writer.h"
+
+#ifndef DGMAP_VERSION
+#define DGMAP_VERSION "unknown"
+#endif
+
+namespace dgmap::apps {
+namespace {
+
+std::atomic<bool> stop_requested{false};
+
+extern "C" void RequestStop(int) { stop_requested = true; }
+
+// Installs SIGINT/SIGTERM handlers for the run and restores the previous ones afterwards, so an
+// interrupted run still writes what it has computed.
+class StopOnSignal {
+ public:
+  StopOnSignal() {
+    stop_requested = false;
+    previous_int_ = std::signal(SIGINT, RequestStop);
+    previous_term_ = std::signal(SIGTERM, RequestStop);
+  }
+  ~StopOnSignal() {
+    std::signal(SIGINT, previous_int_);
+    std::signal(SIGTERM, previous_term_);
+  }
+
+ private:
+  void (*previous_int_)(int);
+  void (*previous_term_)(int);
+};
+
+double PeakMemoryMegabytes() {
+  rusage usage{};
+  getrusage(RUSAGE_SELF, &usage);
+  return static_cast<double>(usage.ru_maxrss) / 1024.0;  // ru_maxrss is in KiB on Linux
+}
+
+double Seconds(std::chrono::steady_clock::duration d) { return std::chrono::duration<double>(d).count(); }
+
+void WriteJson(const std::filesystem::path& path, const nlohmann::json& json) {
+  const std::filesystem::path temporary = path.string() + ".tmp";
+  {
+    std::ofstream out(temporary);
+    out << json.dump(2) << '\n';
+    if (!out) throw std::runtime_error(path.string() + ": cannot write");
+  }
+  std::filesystem::rename(temporary, path);
+}
+
+}  // namespace
+
+RunSummary RunSlam(const RunRequest& request) {
+  using Clock = std::chrono::steady_clock;
+  const auto start = Clock::now();
+  io::ReadReport report;
+  io::Log log = io::ReadLog(request.log, request.read, &report);
+  if (request.max_scans && log.frames.size() > *request.max_scans) {
+    log.frames.resize(*request.max_scans);
+    if (!log.logged_poses.empty()) log.logged_poses.resize(*request.max_scans);
+  }
+  const auto read_done = Clock::now();
+  std::vector<eval::Relation> relations;
+  if (!request.relations.empty()) relations = eval::ReadRelations(request.relations);
+
+  std::filesystem::create_directories(request.out);
+  BackendHandle backend = MakeBackend(request.parameters, request.spawn_workers);
+  filter::SlamSession session(request.parameters.slam, *backend.backend);
+
+  RunSummary summary;
+  summary.scans_read = log.frames.size();
+  std::vector<double> step_ms;
+  std::uint64_t resamplings = 0, evaluations = 0;
+  double slam_seconds = 0.0;
+  Progress progress(request.progress, log.frames.size());
+  {
+    StopOnSignal stop_on_signal;
+    for (std::size_t i = 0; i < log.frames.size(); ++i) {
+      if (stop_requested) {
+        summary.interrupted = true;
+        break;
+      }
+      const auto step_start = Clock::now();
+      const filter::StepOutcome outcome = session.Add(log.frames[i]);
+      const double seconds = Seconds(Clock::now() - step_start);
+      slam_seconds += seconds;
+      if (outcome.processed) {
+        step_ms.push_back(1000.0 * seconds);
+        resamplings += outcome.resampled ? 1 : 0;
+        evaluations += static_cast<std::uint64_t>(outcome.score_evaluations);
+      }
+      progress.Update(i + 1, session.filter().processed_scans());
+    }
+    progress.Finish(session.frames(), session.filter().processed_scans());
+  }
+  summary.scans_processed = session.filter().processed_scans();
+  summary.slam_seconds = slam_seconds;
+  const auto slam_done = Clock::now();
+
+  // Outputs: the trajectory first (cheapest and most valuable), then the map, the log, the stats.
+  std::vector<io::StampedPose> trajectory;
+  for (const filter::StampedFramePose& pose : session.BestTrajectory()) trajectory.push_back({pose.stamp, pose.pose});
+  eval::WriteTum(request.out / "trajectory.tum", trajectory);
+  io::MapWriteOptions map_options;
+  map_options.occ_thresh = request.parameters.node.occ_thresh;
+  io::WriteMapFiles(session.BuildMap(), request.out / "map", map_options);
+  io::Log written = log;
+  written.frames.resize(trajectory.size());
+  if (!written.logged_poses.empty()) written.logged_poses.resize(trajectory.size());
+  io::WriteCorrectedCarmenLog(request.out / "corrected.clf", written, trajectory);
+  const auto write_done = Clock::now();
+
+  nlohmann::json stats;
+  stats["version"] = DGMAP_VERSION;
+  stats["input"] = request.log.string();
+  stats["seed"] = request.parameters.slam.filter.seed;
+  stats["particles"] = request.parameters.slam.filter.particles;
+  stats["mode"] = request.parameters.distributed.mode;
+  stats["scans_read"] = summary.scans_read;
+  stats["scans_processed"] = summary.scans_processed;
+  stats["interrupted"] = summary.interrupted;
+  stats["resamplings"] = resamplings;
+  stats["score_evaluations"] = evaluations;
+  stats["time"] = {{"read_seconds", Seconds(read_done - start)},
+                   {"slam_seconds", slam_seconds},
+                   {"write_seconds", Seconds(write_done - slam_done)},
+                   {"total_seconds", Seconds(write_done - start)},
+                   {"ms_per_processed_scan", step_ms.empty() ? 0.0 : 1000.0 * slam_seconds / static_cast<double>(step_ms.size())}};
+  stats["processed_scan_ms"] = step_ms;
+  stats["peak_memory_mb"] = PeakMemoryMegabytes();
+  stats["parameters"] = config::ToJson(request.parameters);
+  stats["reader"] = {{"skipped", report.skipped}, {"odometry_clamped", report.odometry_clamped},
+                     {"reordered", report.reordered}, {"notes", report.notes}};
+  if (backend.accounting) stats["distributed"] = backend.accounting();
+  if (!relations.empty()) {
+    const eval::Report evaluation = eval::Evaluate(trajectory, relations, {}, log.odometry);
+    stats["evaluation"] = eval::ToJson(evaluation);
+    stats["evaluation"]["relations_file"] = request.relations.string();
+  }
+  WriteJson(request.out / "stats.json", stats);
+  return summary;
+}
+
+}  // namespace dgmap::apps

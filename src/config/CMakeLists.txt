@@ -1,0 +1,6 @@
+find_package(yaml-cpp REQUIRED)
+find_package(nlohmann_json REQUIRED)
+add_library(dgmap_config parameters.cc)
+target_link_libraries(dgmap_config PUBLIC dgmap_filter nlohmann_json::nlohmann_json PRIVATE yaml-cpp dgmap_warnings)
+target_link_libraries(dgmap_app_libraries INTERFACE dgmap_config)
+dgmap_test(config_test SOURCES parameters_test.cc LIBS dgmap_config)

@@ -1,0 +1,61 @@
+#pragma once
+// Parameters by slam_gmapping's names, mapped onto the options structs of each component. The CLI,
+// the YAML files and the ROS node all go through SetParameter, so names and defaults exist once.
+
+#include <filesystem>
+#include <stdexcept>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "filter/particle_filter.h"
+
+namespace dgmap::config {
+
+// slam_gmapping's node parameters: used by the ROS node, accepted (and ignored) by `dgmap run` so
+// that one YAML file serves both.
+struct NodeOptions {
+  std::string base_frame = "base_link";
+  std::string map_frame = "map";
+  std::string odom_frame = "odom";
+  double map_update_interval = 5.0;       // seconds between map publications
+  int throttle_scans = 1;                 // process every n-th scan
+  double occ_thresh = 0.25;               // cells above are occupied in the published map
+  double transform_publish_period = 0.05; // seconds between map → odom broadcasts (0: off)
+  double tf_delay = 0.05;                 // future-dating of map → odom (slam_gmapping: the period)
+};
+
+// Where the per-particle work runs (our parameters; see the README).
+struct DistributedOptions {
+  std::string mode = "classical";       // classical | threads | stateless | stateful
+  std::vector<std::string> workers;     // ZeroMQ endpoints of remote workers
+  int local_workers = 0;                // threads of the main robot that match too
+  std::string split = "auto";           // stateful: "auto" or counts per worker, e.g. "10,10,10"
+};
+
+struct Parameters {
+  filter::SlamOptions slam;
+  NodeOptions node;
+  DistributedOptions distributed;
+};
+
+class ParameterError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// Sets one parameter from its text form; `origin` names where it came from (file:line, --flag).
+// Throws ParameterError for an unknown name or a value of the wrong kind or range.
+void SetParameter(Parameters& parameters, std::string_view name, const std::string& value,
+                  std::string_view origin);
+
+std::vector<std::string> ParameterNames();
+
+// Applies every key of a flat YAML map; an unknown key is an error naming file and line.
+void ApplyYamlFile(Parameters& parameters, const std::filesystem::path& path);
+
+nlohmann::json ToJson(const Parameters& parameters);
+
+}  // namespace dgmap::config

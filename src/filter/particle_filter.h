@@ -1,0 +1,89 @@
+#pragma once
+// The Rao-Blackwellized particle filter of GMapping, run on the main robot. The per-particle work
+// is handed to a MatchingBackend; everything here is serial and pure (no I/O, threads or clocks).
+
+#include <cstdint>
+#include <optional>
+#include <vector>
+
+#include "filter/counter_random.h"
+#include "filter/matching_backend.h"
+#include "filter/motion_model.h"
+#include "filter/trajectory_tree.h"
+#include "geometry/laser_scan.h"
+#include "grid/occupancy_grid.h"
+#include "matching/scan_matcher.h"
+
+namespace dgmap::filter {
+
+struct FilterOptions {
+  int particles = 30;
+  double linearUpdate = 1.0;      // metres travelled before the next processed scan
+  double angularUpdate = 0.5;     // radians turned before the next processed scan
+  double temporalUpdate = -1.0;   // seconds; < 0 disables the time trigger
+  double resampleThreshold = 0.5; // resample when N_eff < resampleThreshold · N
+  double ogain = 3.0;             // weights are smoothed by 1 / (ogain · N)
+  std::uint64_t seed = 0;
+
+  friend bool operator==(const FilterOptions&, const FilterOptions&) = default;
+};
+
+// All options of one SLAM run, one struct per component.
+struct SlamOptions {
+  FilterOptions filter;
+  MotionModelOptions motion;
+  matching::MatcherOptions matcher;
+  grid::GridOptions grid;
+};
+
+struct Particle {
+  geometry::Pose2 pose;
+  double log_weight = 0.0;  // accumulated since the last resampling
+  double weight_sum = 0.0;  // accumulated over the particle's whole lineage
+  TrajectoryHandle trajectory;
+};
+
+struct StepOutcome {
+  bool processed = false;  // the scan triggered a filter update
+  bool resampled = false;
+  double neff = 0.0;
+  int best_particle = 0;
+  int score_evaluations = 0;  // summed over particles
+};
+
+class ParticleFilter {
+ public:
+  ParticleFilter(const SlamOptions& options, MatchingBackend& backend);
+
+  // Steps 1–6 for one scan (see the .cc). Frames must come in stamp order.
+  StepOutcome ProcessScan(const geometry::SensorFrame& frame);
+
+  const std::vector<Particle>& particles() const { return particles_; }
+  const std::vector<double>& normalized_weights() const { return weights_; }
+  int best_particle() const;
+  std::uint64_t frames_seen() const { return frames_seen_; }
+  std::uint64_t processed_scans() const { return processed_scans_; }
+  // The best particle's trajectory: one point per processed scan, oldest first.
+  std::vector<TrajectoryPoint> BestTrajectory() const { return Unroll(particles_[best_particle()].trajectory); }
+  const SlamOptions& options() const { return options_; }
+
+ private:
+  bool ShouldProcess(double stamp) const;
+  void NormalizeWeights();
+  std::vector<int> LowVarianceResample(std::uint64_t frame) const;
+
+  SlamOptions options_;
+  MatchingBackend& backend_;
+  CounterRandom random_;
+  std::vector<Particle> particles_;
+  std::vector<double> weights_;  // normalised, from the last update
+  double neff_ = 0.0;
+  std::optional<geometry::Pose2> last_odometry_;
+  double linear_distance_ = 0.0;
+  double angular_distance_ = 0.0;
+  double last_update_stamp_ = 0.0;
+  std::uint64_t frames_seen_ = 0;
+  std::uint64_t processed_scans_ = 0;
+};
+
+}  // namespace dgmap::filter

@@ -1,0 +1,43 @@
+#pragma once
+// One SLAM run over a stream of frames: the particle filter plus the bookkeeping that outputs need
+// (stamps and odometry of every frame, the processed scans). Pure: no I/O, threads or clocks.
+
+#include <cstdint>
+#include <vector>
+
+#include "filter/particle_filter.h"
+
+namespace dgmap::filter {
+
+struct StampedFramePose {
+  double stamp = 0.0;
+  geometry::Pose2 pose;
+  bool processed = false;  // the filter updated on this frame
+};
+
+class SlamSession {
+ public:
+  SlamSession(const SlamOptions& options, MatchingBackend& backend);
+
+  StepOutcome Add(const geometry::SensorFrame& frame);
+
+  const ParticleFilter& filter() const { return filter_; }
+  std::uint64_t frames() const { return odometry_.size(); }
+
+  // One pose per frame, from the best particle's trajectory: its corrected pose on processed
+  // frames, and between them the last corrected pose composed with the odometry increment.
+  std::vector<StampedFramePose> BestTrajectory() const;
+
+  // The map as slam_gmapping publishes it: the processed scans registered along the best
+  // trajectory with free space traced along every beam.
+  grid::OccupancyGrid BuildMap() const;
+
+ private:
+  ParticleFilter filter_;
+  std::vector<double> stamps_;
+  std::vector<geometry::Pose2> odometry_;
+  std::vector<geometry::LaserScan> processed_scans_;  // in processing order
+  std::vector<std::uint64_t> processed_frames_;
+};
+
+}  // namespace dgmap::filter

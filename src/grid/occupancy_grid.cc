@@ -1,0 +1,132 @@
+#include "grid/occupancy_grid.h"
+
+#include <algorithm>
+#include <atomic>
+#include <cassert>
+#include <limits>
+
+namespace dgmap::grid {
+
+void Cell::AddHit(geometry::Point2 p) {
+  if (visits == std::numeric_limits<std::uint16_t>::max()) {
+    // Saturated: halve both counts, which keeps the value hits / visits.
+    hits = static_cast<std::uint16_t>(hits / 2);
+    visits = static_cast<std::uint16_t>(visits / 2);
+  }
+  ++hits;
+  ++visits;
+  const float weight = 1.0f / static_cast<float>(hits);
+  mean_x += (static_cast<float>(p.x) - mean_x) * weight;
+  mean_y += (static_cast<float>(p.y) - mean_y) * weight;
+}
+
+void Cell::AddMiss() {
+  if (visits == std::numeric_limits<std::uint16_t>::max()) {
+    hits = static_cast<std::uint16_t>(hits / 2);
+    visits = static_cast<std::uint16_t>(visits / 2);
+  }
+  ++visits;
+}
+
+OccupancyGrid::OccupancyGrid(const GridOptions& options)
+    : resolution_(options.delta), inverse_resolution_(1.0 / options.delta) {
+  assert(options.delta > 0.0);
+  const CellIndex min = WorldToCell({options.xmin, options.ymin});
+  const CellIndex max = WorldToCell({options.xmax, options.ymax});
+  origin_x_ = min.x >> kPatchBits;
+  origin_y_ = min.y >> kPatchBits;
+  width_ = std::max(1, (max.x >> kPatchBits) - origin_x_ + 1);
+  height_ = std::max(1, (max.y >> kPatchBits) - origin_y_ + 1);
+  patches_.resize(static_cast<std::size_t>(width_) * height_);
+}
+
+void OccupancyGrid::EnsurePatchInTable(int px, int py) {
+  if (px >= origin_x_ && px < origin_x_ + width_ && py >= origin_y_ && py < origin_y_ + height_) return;
+  // Grow by at least a quarter of the current size on the side that is left, so that a robot
+  // exploring outward triggers O(log) reallocations.
+  const int grow_x = std::max(width_ / 4, 4);
+  const int grow_y = std::max(height_ / 4, 4);
+  const int new_origin_x = px < origin_x_ ? px - grow_x : origin_x_;
+  const int new_origin_y = py < origin_y_ ? py - grow_y : origin_y_;
+  const int new_end_x = px >= origin_x_ + width_ ? px + 1 + grow_x : origin_x_ + width_;
+  const int new_end_y = py >= origin_y_ + height_ ? py + 1 + grow_y : origin_y_ + height_;
+  const int new_width = new_end_x - new_origin_x;
+  const int new_height = new_end_y - new_origin_y;
+  std::vector<std::shared_ptr<Patch>> grown(static_cast<std::size_t>(new_width) * new_height);
+  for (int row = 0; row < height_; ++row) {
+    for (int column = 0; column < width_; ++column) {
+      auto& patch = patches_[row * width_ + column];
+      if (!patch) continue;
+      const int x = origin_x_ + column - new_origin_x;
+      const int y = origin_y_ + row - new_origin_y;
+      grown[y * new_width + x] = std::move(patch);
+    }
+  }
+  patches_ = std::move(grown);
+  origin_x_ = new_origin_x;
+  origin_y_ = new_origin_y;
+  width_ = new_width;
+  height_ = new_height;
+}
+
+Cell& OccupancyGrid::Mutable(CellIndex c) {
+  const int px = c.x >> kPatchBits;
+  const int py = c.y >> kPatchBits;
+  EnsurePatchInTable(px, py);
+  auto& patch = patches_[(py - origin_y_) * width_ + (px - origin_x_)];
+  if (!patch) {
+    patch = std::make_shared<Patch>();
+  } else if (patch.use_count() > 1) {
+    patch = std::make_shared<Patch>(*patch);  // copy-on-write: the shared original stays untouched
+  } else {
+    // Sole owner: pairs with the release in the other owner's reference drop, so its last reads of
+    // this patch happen before our writes.
+    std::atomic_thread_fence(std::memory_order_acquire);
+  }
+  return patch->at(c.x & kPatchMask, c.y & kPatchMask);
+}
+
+int OccupancyGrid::allocated_patches() const {
+  return static_cast<int>(std::count_if(patches_.begin(), patches_.end(),
+                                        [](const auto& p) { return p != nullptr; }));
+}
+
+int OccupancyGrid::unshared_patches() const {
+  return static_cast<int>(std::count_if(patches_.begin(), patches_.end(),
+                                        [](const auto& p) { return p && p.use_count() == 1; }));
+}
+
+const std::shared_ptr<const Patch> OccupancyGrid::SharedPatch(int px, int py) const {
+  const unsigned column = static_cast<unsigned>(px - origin_x_);
+  const unsigned row = static_cast<unsigned>(py - origin_y_);
+  if (column >= static_cast<unsigned>(width_) || row >= static_cast<unsigned>(height_)) return nullptr;
+  return patches_[row * width_ + column];
+}
+
+void OccupancyGrid::AdoptPatch(int px, int py, std::shared_ptr<const Patch> patch) {
+  EnsurePatchInTable(px, py);
+  // The adopted patch is shared from now on, so it is never written in place (see Mutable).
+  patches_[(py - origin_y_) * width_ + (px - origin_x_)] = std::const_pointer_cast<Patch>(std::move(patch));
+}
+
+void OccupancyGrid::KnownBounds(CellIndex& min, CellIndex& max) const {
+  int min_px = std::numeric_limits<int>::max(), min_py = std::numeric_limits<int>::max();
+  int max_px = std::numeric_limits<int>::min(), max_py = std::numeric_limits<int>::min();
+  for (int row = 0; row < height_; ++row) {
+    for (int column = 0; column < width_; ++column) {
+      if (!patches_[row * width_ + column]) continue;
+      min_px = std::min(min_px, origin_x_ + column);
+      max_px = std::max(max_px, origin_x_ + column);
+      min_py = std::min(min_py, origin_y_ + row);
+      max_py = std::max(max_py, origin_y_ + row);
+    }
+  }
+  if (min_px > max_px) {
+    min = max = CellIndex{};
+    return;
+  }
+  min = {min_px * kPatchSize, min_py * kPatchSize};
+  max = {(max_px + 1) * kPatchSize, (max_py + 1) * kPatchSize};
+}
+
+}  // namespace dgmap::grid

@@ -1,0 +1,119 @@
+#pragma once
+// A particle's map: an unbounded lattice of cells stored in fixed-size patches that are shared
+// copy-on-write between particles. Copying a grid copies only the patch table; a patch is cloned
+// the first time a shared copy is written. A shared patch is never written, so any number of
+// threads may read grids that share patches without locks.
+
+#include <array>
+#include <cmath>
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+#include "geometry/pose.h"
+
+namespace dgmap::grid {
+
+// What GMapping keeps per cell for matching: hit and visit counts and the mean hit point.
+struct Cell {
+  float mean_x = 0.0f;
+  float mean_y = 0.0f;
+  std::uint16_t hits = 0;
+  std::uint16_t visits = 0;
+
+  bool known() const { return visits > 0; }
+  // GMapping's cell value hits / visits, or -1 for a cell never visited.
+  double value() const { return visits == 0 ? -1.0 : static_cast<double>(hits) / visits; }
+  // value() > 0.1 and value() < 0.1, in integers (GMapping's fullness threshold).
+  bool occupied() const { return 10 * static_cast<int>(hits) > static_cast<int>(visits); }
+  bool free() const { return 10 * static_cast<int>(hits) < static_cast<int>(visits) || visits == 0; }
+
+  void AddHit(geometry::Point2 p);
+  void AddMiss();
+};
+
+struct CellIndex {
+  int x = 0;
+  int y = 0;
+  friend bool operator==(CellIndex, CellIndex) = default;
+};
+
+inline constexpr int kPatchBits = 5;
+inline constexpr int kPatchSize = 1 << kPatchBits;  // 32 × 32 cells, as in GMapping
+inline constexpr int kPatchMask = kPatchSize - 1;
+
+struct Patch {
+  std::array<Cell, kPatchSize * kPatchSize> cells{};
+  Cell& at(int local_x, int local_y) { return cells[local_y * kPatchSize + local_x]; }
+  const Cell& at(int local_x, int local_y) const { return cells[local_y * kPatchSize + local_x]; }
+};
+
+struct GridOptions {
+  double delta = 0.05;  // cell size in metres (slam_gmapping: delta)
+  // Initial extent in metres (slam_gmapping: xmin, ymin, xmax, ymax); the grid grows beyond it.
+  double xmin = -100.0;
+  double ymin = -100.0;
+  double xmax = 100.0;
+  double ymax = 100.0;
+};
+
+class OccupancyGrid {
+ public:
+  explicit OccupancyGrid(const GridOptions& options = {});
+
+  double resolution() const { return resolution_; }
+
+  // Cell (i, j) covers [i·delta, (i+1)·delta) × [j·delta, (j+1)·delta).
+  CellIndex WorldToCell(geometry::Point2 p) const {
+    return {FloorToInt(p.x * inverse_resolution_), FloorToInt(p.y * inverse_resolution_)};
+  }
+  geometry::Point2 CellCenter(CellIndex c) const {
+    return {(c.x + 0.5) * resolution_, (c.y + 0.5) * resolution_};
+  }
+
+  // The cell, or nullptr when it was never written (an unknown cell).
+  const Cell* Find(CellIndex c) const {
+    const Patch* patch = FindPatch(c.x >> kPatchBits, c.y >> kPatchBits);
+    return patch ? &patch->at(c.x & kPatchMask, c.y & kPatchMask) : nullptr;
+  }
+  // The patch with patch coordinates (px, py) = (cell >> kPatchBits), or nullptr.
+  const Patch* FindPatch(int px, int py) const {
+    const unsigned column = static_cast<unsigned>(px - origin_x_);
+    const unsigned row = static_cast<unsigned>(py - origin_y_);
+    if (column >= static_cast<unsigned>(width_) || row >= static_cast<unsigned>(height_)) return nullptr;
+    return patches_[row * width_ + column].get();
+  }
+
+  // A writable cell: grows the grid and clones a shared patch as needed.
+  Cell& Mutable(CellIndex c);
+
+  // Number of allocated patches, and how many of them this grid owns alone.
+  int allocated_patches() const;
+  int unshared_patches() const;
+  // Patch-coordinate bounds of the table: [origin, origin + size).
+  int origin_x() const { return origin_x_; }
+  int origin_y() const { return origin_y_; }
+  int width() const { return width_; }
+  int height() const { return height_; }
+  // The shared handle of a patch (for transport: sending, diffing and adopting patches).
+  const std::shared_ptr<const Patch> SharedPatch(int px, int py) const;
+  void AdoptPatch(int px, int py, std::shared_ptr<const Patch> patch);
+
+  // Bounding box of allocated patches in cell coordinates, [min, max). Empty grid: min == max.
+  void KnownBounds(CellIndex& min, CellIndex& max) const;
+
+ private:
+  static int FloorToInt(double v) { return static_cast<int>(std::floor(v)); }
+  void EnsurePatchInTable(int px, int py);
+
+  double resolution_;
+  double inverse_resolution_;
+  int origin_x_ = 0;
+  int origin_y_ = 0;
+  int width_ = 0;
+  int height_ = 0;
+  // Patches are held as non-const; a patch whose use_count() > 1 is treated as immutable.
+  std::vector<std::shared_ptr<Patch>> patches_;
+};
+
+}  // namespace dgmap::grid

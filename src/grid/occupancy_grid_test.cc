@@ -1,0 +1,90 @@
+#include "grid/occupancy_grid.h"
+
+#include <gtest/gtest.h>
+
+namespace dgmap::grid {
+namespace {
+
+GridOptions SmallGrid() { return {.delta = 0.05, .xmin = -1.0, .ymin = -1.0, .xmax = 1.0, .ymax = 1.0}; }
+
+TEST(Cell, ValueAndThresholds) {
+  Cell cell;
+  EXPECT_FALSE(cell.known());
+  EXPECT_DOUBLE_EQ(cell.value(), -1.0);
+  EXPECT_TRUE(cell.free());
+  EXPECT_FALSE(cell.occupied());
+  cell.AddHit({1.0, 2.0});
+  cell.AddHit({3.0, 4.0});
+  EXPECT_TRUE(cell.occupied());
+  EXPECT_FLOAT_EQ(cell.mean_x, 2.0f);
+  EXPECT_FLOAT_EQ(cell.mean_y, 3.0f);
+  for (int i = 0; i < 18; ++i) cell.AddMiss();  // 2 / 20 = 0.1: neither occupied nor free
+  EXPECT_FALSE(cell.occupied());
+  EXPECT_FALSE(cell.free());
+  cell.AddMiss();
+  EXPECT_TRUE(cell.free());
+}
+
+TEST(Cell, SaturationKeepsTheRatio) {
+  Cell cell;
+  for (int i = 0; i < 70000; ++i) {
+    if (i % 4 == 0) cell.AddHit({0.0, 0.0});
+    else cell.AddMiss();
+  }
+  EXPECT_NEAR(cell.value(), 0.25, 0.01);
+}
+
+TEST(OccupancyGrid, WorldToCellFloorsIncludingNegatives) {
+  const OccupancyGrid grid(SmallGrid());
+  EXPECT_EQ(grid.WorldToCell({0.0, 0.0}), (CellIndex{0, 0}));
+  EXPECT_EQ(grid.WorldToCell({0.049, 0.051}), (CellIndex{0, 1}));
+  EXPECT_EQ(grid.WorldToCell({-0.001, -0.05}), (CellIndex{-1, -1}));
+  EXPECT_NEAR(grid.CellCenter({-1, 2}).x, -0.025, 1e-12);
+  EXPECT_NEAR(grid.CellCenter({-1, 2}).y, 0.125, 1e-12);
+}
+
+TEST(OccupancyGrid, CopyOnWriteLeavesTheOriginalUntouched) {
+  OccupancyGrid original(SmallGrid());
+  original.Mutable({3, 4}).AddHit({0.17, 0.22});
+  OccupancyGrid copy = original;
+  EXPECT_EQ(original.unshared_patches(), 0);  // the one patch is shared now
+  copy.Mutable({3, 4}).AddHit({0.18, 0.23});
+  copy.Mutable({100, 100}).AddHit({5.0, 5.0});
+  EXPECT_EQ(original.Find({3, 4})->hits, 1);
+  EXPECT_EQ(copy.Find({3, 4})->hits, 2);
+  EXPECT_EQ(original.Find({100, 100}), nullptr);
+  EXPECT_EQ(original.allocated_patches(), 1);
+  EXPECT_EQ(copy.allocated_patches(), 2);
+  EXPECT_EQ(copy.unshared_patches(), 2);
+}
+
+TEST(OccupancyGrid, UnsharedPatchIsWrittenInPlace) {
+  OccupancyGrid grid(SmallGrid());
+  grid.Mutable({1, 1}).AddHit({0.07, 0.07});
+  const Cell* before = grid.Find({1, 1});
+  grid.Mutable({1, 1}).AddHit({0.07, 0.07});
+  EXPECT_EQ(grid.Find({1, 1}), before);
+}
+
+TEST(OccupancyGrid, GrowsInEveryDirectionKeepingContent) {
+  OccupancyGrid grid(SmallGrid());
+  grid.Mutable({0, 0}).AddHit({0.01, 0.01});
+  const int width = grid.width();
+  const CellIndex far[] = {{5000, 0}, {-5000, 0}, {0, 7000}, {0, -7000}, {-3000, 4000}};
+  for (CellIndex c : far) grid.Mutable(c).AddHit(grid.CellCenter(c));
+  EXPECT_GT(grid.width(), width);
+  EXPECT_EQ(grid.Find({0, 0})->hits, 1);
+  for (CellIndex c : far) {
+    ASSERT_NE(grid.Find(c), nullptr);
+    EXPECT_EQ(grid.Find(c)->hits, 1);
+  }
+  CellIndex min, max;
+  grid.KnownBounds(min, max);
+  EXPECT_LE(min.x, -5000);
+  EXPECT_GT(max.x, 5000);
+  EXPECT_LE(min.y, -7000);
+  EXPECT_GT(max.y, 7000);
+}
+
+}  // namespace
+}  // namespace dgmap::grid

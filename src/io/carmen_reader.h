@@ -1,0 +1,53 @@
+#pragma once
+// Reads CARMEN text logs (.clf/.log, plain or gzip-compressed) into a Log.
+//
+// Message types read: FLASER and RLASER (front/rear laser with robot pose and odometry),
+// ROBOTLASER1 and ROBOTLASER2 (laser with its own layout, laser pose and robot pose), RAWLASER1..4
+// (laser with layout only; odometry is interpolated from ODOM lines), ODOM, and PARAM. Comment
+// lines (#) and other message types are skipped and counted in the ReadReport. Malformed input
+// throws InputError with "FILE:LINE: FIELD: problem (value 'x')".
+//
+// PARAM lines understood (others are counted as skipped; disable all with use_params = false):
+//   robot_front_laser_max, robot_rear_laser_max          range_max in metres of FLASER / RLASER
+//   robot_front_laser_fov, laser_front_laser_fov         field of view in degrees of FLASER lines
+//   robot_rear_laser_fov, laser_rear_laser_fov           same for RLASER lines
+//   robot_frontlaser_offset, robot_rearlaser_offset      laser x in the robot frame, metres
+//   robot_frontlaser_side_offset, robot_rearlaser_side_offset   laser y, metres
+// A PARAM line applies to the lines after it (CARMEN's logger writes them at the top).
+
+#include <filesystem>
+#include <numbers>
+#include <optional>
+#include <string>
+
+#include "io/log.h"
+#include "io/read_report.h"
+
+namespace dgmap::io {
+
+struct CarmenOptions {
+  // FLASER/RLASER lines carry no beam layout. Their n beams are spread evenly from angle_min to
+  // angle_min + fov inclusive (increment fov / (n - 1)), the layout of the benchmark bags.
+  double fov = std::numbers::pi;    // radians; PARAM robot_front_laser_fov overrides
+  std::optional<double> angle_min;  // radians; unset: -fov / 2
+  // CARMEN has no minimum range; FLASER/RLASER have no maximum (PARAM robot_*_laser_max overrides;
+  // ROBOTLASER and RAWLASER lines carry their own).
+  double range_min = 0.0;
+  double range_max = 80.0;
+  // Take a scan's odometry from the ODOM lines, interpolated at the scan stamp, instead of the
+  // odometry the FLASER/ROBOTLASER line carries.
+  bool interpolate_odometry = false;
+  bool use_params = true;  // apply the log's PARAM lines
+  // Which laser messages become frames: "FLASER", "RLASER", "ROBOTLASER1", "ROBOTLASER2",
+  // "RAWLASER1".."RAWLASER4". Empty: the first of FLASER, ROBOTLASER1, RAWLASER1 the log holds
+  // (new CARMEN logs hold one laser twice, as ROBOTLASER1 and RAWLASER1).
+  std::string laser_message;
+};
+
+// Frames are the selected laser lines in stamp order (stamp = ipc_timestamp), each with the
+// line's odometry (or ODOM interpolated, see above); logged_poses are the lines' robot poses
+// ("x y theta"), empty for RAWLASER; odometry is the ODOM stream.
+Log ReadCarmenLog(const std::filesystem::path& path, const CarmenOptions& options = {},
+                  ReadReport* report = nullptr);
+
+}  // namespace dgmap::io

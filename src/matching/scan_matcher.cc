@@ -1,0 +1,345 @@
+#include "matching/scan_matcher.h"
+
+#include <algorithm>
+#include <cassert>
+#include <cmath>
+#include <limits>
+#include <numbers>
+
+namespace dgmap::matching {
+namespace {
+
+using geometry::Point2;
+using geometry::Pose2;
+using grid::Cell;
+using grid::CellIndex;
+using grid::OccupancyGrid;
+
+// floor() without a libm call (x86-64's baseline has no SSE4.1 rounding instruction).
+inline int FloorToInt(double v) {
+  const int truncated = static_cast<int>(v);
+  return truncated - (v < static_cast<double>(truncated) ? 1 : 0);
+}
+
+// The beam origin (the laser centre) in the world for a robot at `pose`.
+Point2 LaserOrigin(const Pose2& pose, const PreparedScan& scan) {
+  return geometry::Transform(pose, scan.mount.translation());
+}
+
+// Finds, among the (2k+1)² cells around an endpoint, the occupied cell whose mean hit point is
+// nearest to the endpoint and whose neighbour one step back along the beam is free. Returns the
+// squared distance, or a negative value when no cell qualifies.
+//
+// The original GMapping computes the "one step back" offset by passing a relative vector through
+// world2map, which lands about a map-half away on an unknown cell, so its free-cell test never
+// rejects anything. Here the offset is the neighbour cell one step back along the beam, as
+// intended: a hit behind another hit does not match.
+class KernelSearch {
+ public:
+  KernelSearch(const OccupancyGrid& map, int kernel_size, bool free_cell_check)
+      : map_(map), kernel_(kernel_size), free_cell_check_(free_cell_check) {}
+
+  double NearestSquared(double hx, double hy, CellIndex hit, int free_dx, int free_dy) const {
+    const int margin = kernel_ + 1;  // the free-cell neighbour is at most one cell further out
+    const int local_x = hit.x & grid::kPatchMask;
+    const int local_y = hit.y & grid::kPatchMask;
+    if (local_x >= margin && local_x < grid::kPatchSize - margin && local_y >= margin &&
+        local_y < grid::kPatchSize - margin) {
+      // Fast path: the whole neighbourhood lies in one patch.
+      const grid::Patch* patch = map_.FindPatch(hit.x >> grid::kPatchBits, hit.y >> grid::kPatchBits);
+      if (!patch) return -1.0;
+      return Search(hx, hy, [&](int dx, int dy) -> const Cell* {
+        return &patch->at(local_x + dx, local_y + dy);
+      }, free_dx, free_dy);
+    }
+    return Search(hx, hy, [&](int dx, int dy) { return map_.Find({hit.x + dx, hit.y + dy}); },
+                  free_dx, free_dy);
+  }
+
+ private:
+  template <typename Lookup>
+  double Search(double hx, double hy, const Lookup& lookup, int free_dx, int free_dy) const {
+    double best = -1.0;
+    for (int dx = -kernel_; dx <= kernel_; ++dx) {
+      for (int dy = -kernel_; dy <= kernel_; ++dy) {
+        const Cell* cell = lookup(dx, dy);
+        if (cell == nullptr || !cell->occupied()) continue;
+        if (free_cell_check_) {
+          const Cell* behind = lookup(dx + free_dx, dy + free_dy);
+          if (behind != nullptr && !behind->free()) continue;
+        }
+        const double mx = hx - cell->mean_x;
+        const double my = hy - cell->mean_y;
+        const double d2 = mx * mx + my * my;
+        if (best < 0.0 || d2 < best) best = d2;
+      }
+    }
+    return best;
+  }
+
+  const OccupancyGrid& map_;
+  int kernel_;
+  bool free_cell_check_;
+};
+
+// Calls visit(squared_distance_or_negative) for every matched beam at `pose`.
+template <typename Visit>
+void ForEachMatchedBeam(const OccupancyGrid& map, const Pose2& pose, const PreparedScan& scan,
+                        const MatcherOptions& options, Visit&& visit) {
+  const double c = std::cos(pose.theta);
+  const double s = std::sin(pose.theta);
+  const Point2 origin = LaserOrigin(pose, scan);
+  const double inverse_resolution = 1.0 / map.resolution();
+  const KernelSearch search(map, options.kernelSize, options.freeCellCheck);
+  for (const PreparedScan::Beam& beam : scan.beams) {
+    if (!beam.matched) continue;
+    const double dx = c * beam.cos_angle - s * beam.sin_angle;
+    const double dy = s * beam.cos_angle + c * beam.sin_angle;
+    const double hx = origin.x + beam.range * dx;
+    const double hy = origin.y + beam.range * dy;
+    const CellIndex hit{FloorToInt(hx * inverse_resolution), FloorToInt(hy * inverse_resolution)};
+    // The neighbour cell one step back towards the laser: each component of √2·direction rounded,
+    // so (−1, 0) for a beam along +x and (−1, −1) along the diagonal.
+    int free_dx = 0, free_dy = 0;
+    if (options.freeCellCheck) {
+      free_dx = -static_cast<int>(std::lround(std::numbers::sqrt2 * dx));
+      free_dy = -static_cast<int>(std::lround(std::numbers::sqrt2 * dy));
+    }
+    visit(search.NearestSquared(hx, hy, hit, free_dx, free_dy));
+  }
+}
+
+}  // namespace
+
+PreparedScan PrepareScan(const geometry::LaserScan& scan, const MatcherOptions& options) {
+  PreparedScan prepared;
+  prepared.mount = scan.mount;
+  const double range_max = options.maxRange > 0.0 ? std::min(options.maxRange, scan.range_max) : scan.range_max;
+  prepared.usable_range = options.maxUrange > 0.0 ? std::min(options.maxUrange, range_max) : range_max;
+  prepared.beams.reserve(scan.beam_count());
+  const int stride = options.lskip + 1;
+  for (std::size_t i = 0; i < scan.beam_count(); ++i) {
+    const double angle = scan.mount.theta + scan.beam_angle(i);
+    const bool valid = scan.is_valid(i) && scan.ranges[i] < range_max;
+    const float range = valid ? scan.ranges[i] : 0.0f;
+    PreparedScan::Beam beam;
+    beam.range = range;
+    beam.cos_angle = static_cast<float>(std::cos(angle));
+    beam.sin_angle = static_cast<float>(std::sin(angle));
+    beam.matched = valid && range <= prepared.usable_range && (static_cast<int>(i) + 1) % stride == 0;
+    beam.registered = valid && range < prepared.usable_range;
+    prepared.beams.push_back(beam);
+  }
+  return prepared;
+}
+
+double Score(const OccupancyGrid& map, const Pose2& pose, const PreparedScan& scan,
+             const MatcherOptions& options) {
+  double score = 0.0;
+  const double inverse_sigma = 1.0 / options.sigma;
+  ForEachMatchedBeam(map, pose, scan, options, [&](double d2) {
+    if (d2 >= 0.0) score += std::exp(-d2 * inverse_sigma);
+  });
+  return score;
+}
+
+LikelihoodAndScore Likelihood(const OccupancyGrid& map, const Pose2& pose, const PreparedScan& scan,
+                              const MatcherOptions& options) {
+  LikelihoodAndScore result;
+  const double inverse_sigma = 1.0 / options.sigma;
+  const double inverse_lsigma = 1.0 / options.lsigma;
+  const double miss = -0.5 * inverse_lsigma;  // GMapping's null likelihood for an unmatched beam
+  ForEachMatchedBeam(map, pose, scan, options, [&](double d2) {
+    if (d2 >= 0.0) {
+      result.score += std::exp(-d2 * inverse_sigma);
+      result.log_likelihood -= d2 * inverse_lsigma;
+      ++result.matched_beams;
+    } else {
+      result.log_likelihood += miss;
+    }
+  });
+  return result;
+}
+
+MatchResult HillClimb(const OccupancyGrid& map, const Pose2& start, const PreparedScan& scan,
+                      const MatcherOptions& options) {
+  MatchResult result;
+  Pose2 current = start;
+  double current_score = Score(map, current, scan, options);
+  int evaluations = 1;
+  double linear_step = options.lstep;
+  double angular_step = options.astep;
+  int refinements = 0;
+  double best_score = -1.0;
+  // The move that led to the current pose, if the steps have not changed since: its opposite
+  // leads back to the previous pose, whose score is known to be lower, so it is not evaluated.
+  int came_by = -1;
+  do {
+    if (best_score >= current_score) {
+      // No move improved: refine the steps.
+      ++refinements;
+      linear_step *= 0.5;
+      angular_step *= 0.5;
+      came_by = -1;
+    }
+    best_score = current_score;
+    Pose2 best_local = current;
+    int best_move = -1;
+    const Pose2 moves[6] = {
+        {current.x + linear_step, current.y, current.theta},
+        {current.x - linear_step, current.y, current.theta},
+        {current.x, current.y - linear_step, current.theta},
+        {current.x, current.y + linear_step, current.theta},
+        {current.x, current.y, current.theta + angular_step},
+        {current.x, current.y, current.theta - angular_step},
+    };
+    for (int move = 0; move < 6; ++move) {
+      if (came_by >= 0 && move == (came_by ^ 1)) continue;  // moves come in opposite pairs
+      const double candidate_score = Score(map, moves[move], scan, options);
+      ++evaluations;
+      if (candidate_score > current_score) {
+        current_score = candidate_score;
+        best_local = moves[move];
+        best_move = move;
+      }
+    }
+    came_by = best_move;
+    current = best_local;
+  } while (current_score > best_score || refinements < options.iterations);
+  result.pose = {current.x, current.y, geometry::NormalizeAngle(current.theta)};
+  result.score = best_score;
+  result.evaluations = evaluations;
+  return result;
+}
+
+namespace {
+
+// The paper's Algorithm 1: evaluate the observation likelihood on a grid of poses around the
+// optimum, fit a Gaussian, sample the new pose from it; the weight is the normaliser η.
+void ImprovedProposal(const OccupancyGrid& map, const PreparedScan& scan,
+                      const MatcherOptions& options, const ProposalNoise& noise,
+                      MatchResult& result) {
+  const Pose2 optimum = result.pose;
+  const int linear_count =
+      options.llsamplestep > 0 ? FloorToInt(options.llsamplerange / options.llsamplestep + 1e-9) : 0;
+  const int angular_count =
+      options.lasamplestep > 0 ? FloorToInt(options.lasamplerange / options.lasamplestep + 1e-9) : 0;
+  struct Sample {
+    double dx, dy, dtheta, log_likelihood;
+  };
+  std::vector<Sample> samples;
+  double max_log = -std::numeric_limits<double>::infinity();
+  for (int i = -linear_count; i <= linear_count; ++i) {
+    for (int j = -linear_count; j <= linear_count; ++j) {
+      for (int k = -angular_count; k <= angular_count; ++k) {
+        const Sample sample{i * options.llsamplestep, j * options.llsamplestep, k * options.lasamplestep, 0.0};
+        const Pose2 pose{optimum.x + sample.dx, optimum.y + sample.dy, optimum.theta + sample.dtheta};
+        const LikelihoodAndScore l = Likelihood(map, pose, scan, options);
+        samples.push_back({sample.dx, sample.dy, sample.dtheta, l.log_likelihood});
+        max_log = std::max(max_log, l.log_likelihood);
+        if (i == 0 && j == 0 && k == 0) result.matched_beams = l.matched_beams;
+      }
+    }
+  }
+  result.evaluations += static_cast<int>(samples.size());
+  double eta = 0.0;
+  double mean[3] = {0, 0, 0};
+  for (Sample& s : samples) {
+    s.log_likelihood = std::exp(s.log_likelihood - max_log);  // now the relative weight τ_j
+    eta += s.log_likelihood;
+    mean[0] += s.dx * s.log_likelihood;
+    mean[1] += s.dy * s.log_likelihood;
+    mean[2] += s.dtheta * s.log_likelihood;
+  }
+  for (double& m : mean) m /= eta;
+  double cov[3][3] = {};
+  for (const Sample& s : samples) {
+    const double d[3] = {s.dx - mean[0], s.dy - mean[1], s.dtheta - mean[2]};
+    for (int a = 0; a < 3; ++a)
+      for (int b = 0; b < 3; ++b) cov[a][b] += d[a] * d[b] * s.log_likelihood;
+  }
+  for (auto& row : cov)
+    for (double& v : row) v /= eta;
+  // Cholesky factor L of the covariance (with a tiny jitter so a degenerate fit stays defined).
+  double l[3][3] = {};
+  for (int a = 0; a < 3; ++a) {
+    for (int b = 0; b <= a; ++b) {
+      double sum = cov[a][b] + (a == b ? 1e-12 : 0.0);
+      for (int k = 0; k < b; ++k) sum -= l[a][k] * l[b][k];
+      l[a][b] = a == b ? std::sqrt(std::max(sum, 0.0)) : (l[b][b] > 0 ? sum / l[b][b] : 0.0);
+    }
+  }
+  double offset[3];
+  for (int a = 0; a < 3; ++a) {
+    offset[a] = mean[a];
+    for (int k = 0; k <= a; ++k) offset[a] += l[a][k] * noise[k];
+  }
+  result.pose = {optimum.x + offset[0], optimum.y + offset[1],
+                 geometry::NormalizeAngle(optimum.theta + offset[2])};
+  result.log_likelihood = max_log + std::log(eta);
+}
+
+}  // namespace
+
+MatchResult MatchParticle(const OccupancyGrid& map, const Pose2& start, const PreparedScan& scan,
+                          const MatcherOptions& options, const ProposalNoise& noise) {
+  MatchResult result = HillClimb(map, start, scan, options);
+  if (!(result.score > options.minimumScore)) result.pose = start;
+  if (options.improved_proposal) {
+    ImprovedProposal(map, scan, options, noise, result);
+    return result;
+  }
+  const LikelihoodAndScore l = Likelihood(map, result.pose, scan, options);
+  result.log_likelihood = l.log_likelihood;
+  result.matched_beams = l.matched_beams;
+  ++result.evaluations;
+  return result;
+}
+
+void IntegrateScan(OccupancyGrid& map, const Pose2& pose, const PreparedScan& scan) {
+  const double c = std::cos(pose.theta);
+  const double s = std::sin(pose.theta);
+  const Point2 origin = LaserOrigin(pose, scan);
+  for (const PreparedScan::Beam& beam : scan.beams) {
+    if (!beam.registered) continue;
+    const Point2 hit{origin.x + beam.range * (c * beam.cos_angle - s * beam.sin_angle),
+                     origin.y + beam.range * (s * beam.cos_angle + c * beam.sin_angle)};
+    map.Mutable(map.WorldToCell(hit)).AddHit(hit);
+  }
+}
+
+void IntegrateScanWithFreeSpace(OccupancyGrid& map, const Pose2& pose, const PreparedScan& scan) {
+  const double c = std::cos(pose.theta);
+  const double s = std::sin(pose.theta);
+  const Point2 origin = LaserOrigin(pose, scan);
+  const CellIndex start = map.WorldToCell(origin);
+  for (const PreparedScan::Beam& beam : scan.beams) {
+    if (beam.range <= 0.0f) continue;  // invalid reading: no information
+    const double range = std::min<double>(beam.range, scan.usable_range);
+    const Point2 hit{origin.x + range * (c * beam.cos_angle - s * beam.sin_angle),
+                     origin.y + range * (s * beam.cos_angle + c * beam.sin_angle)};
+    const CellIndex end = map.WorldToCell(hit);
+    // Bresenham from the laser to the endpoint; every cell before the endpoint was seen free.
+    int x = start.x, y = start.y;
+    const int step_x = end.x > x ? 1 : -1, step_y = end.y > y ? 1 : -1;
+    const int dx = std::abs(end.x - x), dy = -std::abs(end.y - y);
+    int error = dx + dy;
+    while (x != end.x || y != end.y) {
+      map.Mutable({x, y}).AddMiss();
+      const int e2 = 2 * error;
+      if (e2 >= dy) {
+        error += dy;
+        x += step_x;
+      }
+      if (e2 <= dx) {
+        error += dx;
+        y += step_y;
+      }
+    }
+    if (beam.registered) {
+      map.Mutable(end).AddHit(hit);
+    }
+  }
+}
+
+}  // namespace dgmap::matching

@@ -1,0 +1,153 @@
+#include "matching/scan_matcher.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <numbers>
+#include <optional>
+#include <vector>
+
+#include "testing/synthetic_room.h"
+
+namespace dgmap::matching {
+namespace {
+
+using geometry::LaserScan;
+using geometry::Point2;
+using geometry::Pose2;
+
+using testing::Room;
+using testing::Segment;
+LaserScan Simulate(const std::vector<Segment>& walls, const Pose2& pose) { return testing::SimulateScan(walls, pose); }
+
+grid::OccupancyGrid MapFrom(const std::vector<Segment>& walls, const std::vector<Pose2>& poses,
+                            const MatcherOptions& options) {
+  grid::OccupancyGrid map(grid::GridOptions{.delta = 0.05, .xmin = -6, .ymin = -6, .xmax = 6, .ymax = 6});
+  for (const Pose2& pose : poses) IntegrateScan(map, pose, PrepareScan(Simulate(walls, pose), options));
+  return map;
+}
+
+TEST(PrepareScan, BeamSelection) {
+  LaserScan scan;
+  scan.angle_min = 0.0;
+  scan.angle_increment = 0.1;
+  scan.range_max = 10.0;
+  scan.ranges = {1.0f, 9.0f, 0.0f, 4.0f, 5.0f, 10.0f};
+  MatcherOptions options;
+  options.maxUrange = 5.0;
+  options.lskip = 1;  // every second beam: 1, 3, 5
+  const PreparedScan prepared = PrepareScan(scan, options);
+  ASSERT_EQ(prepared.beams.size(), 6u);
+  const bool matched[] = {false, false, false, true, false, false};
+  const bool registered[] = {true, false, false, true, false, false};
+  for (int i = 0; i < 6; ++i) {
+    EXPECT_EQ(prepared.beams[i].matched, matched[i]) << i;
+    EXPECT_EQ(prepared.beams[i].registered, registered[i]) << i;
+  }
+  EXPECT_DOUBLE_EQ(prepared.usable_range, 5.0);
+}
+
+TEST(HillClimb, RecoversKnownPoseFromPerturbedStarts) {
+  const auto walls = Room();
+  const MatcherOptions options;
+  const Pose2 truth{0.3, -0.2, 0.15};
+  const grid::OccupancyGrid map = MapFrom(walls, {{0, 0, 0}, {0.5, 0.4, 0.3}}, options);
+  const PreparedScan scan = PrepareScan(Simulate(walls, truth), options);
+  const Pose2 perturbations[] = {{0.08, 0.0, 0.0}, {-0.06, 0.07, 0.0}, {0.0, 0.0, 0.06},
+                                 {0.05, -0.05, -0.05}, {-0.1, -0.08, 0.04}};
+  for (const Pose2& p : perturbations) {
+    const Pose2 start{truth.x + p.x, truth.y + p.y, truth.theta + p.theta};
+    const MatchResult result = HillClimb(map, start, scan, options);
+    // Within about half a cell (the map's resolution is 0.05 m).
+    EXPECT_NEAR(result.pose.x, truth.x, 0.03) << p.x << " " << p.y << " " << p.theta;
+    EXPECT_NEAR(result.pose.y, truth.y, 0.03);
+    EXPECT_NEAR(result.pose.theta, truth.theta, 0.01);
+    EXPECT_GE(result.evaluations, 1 + 6 * (options.iterations + 1));
+    EXPECT_GT(result.score, Score(map, start, scan, options));
+  }
+}
+
+TEST(MatchParticle, MinimumScoreKeepsTheMotionPose) {
+  const auto walls = Room();
+  MatcherOptions options;
+  options.minimumScore = 1e9;
+  const grid::OccupancyGrid map = MapFrom(walls, {{0, 0, 0}}, options);
+  const Pose2 start{0.05, 0.02, 0.01};
+  const MatchResult result = MatchParticle(map, start, PrepareScan(Simulate(walls, {}), options), options);
+  EXPECT_EQ(result.pose, start);
+}
+
+TEST(Likelihood, MissedBeamsCostNullLikelihood) {
+  const MatcherOptions options;
+  const grid::OccupancyGrid empty(grid::GridOptions{});
+  const PreparedScan scan = PrepareScan(Simulate(Room(), {}), options);
+  const LikelihoodAndScore l = Likelihood(empty, {}, scan, options);
+  EXPECT_EQ(l.matched_beams, 0);
+  EXPECT_NEAR(l.log_likelihood, -0.5 / options.lsigma * 361, 1e-9);
+  EXPECT_DOUBLE_EQ(l.score, 0.0);
+}
+
+// The free-cell check done right: of two hit cells one behind the other along the beam, only the
+// front one (whose neighbour towards the laser is free) may match.
+TEST(Score, HitBehindAnotherHitIsRejected) {
+  grid::OccupancyGrid map(grid::GridOptions{.delta = 0.05, .xmin = -1, .ymin = -1, .xmax = 3, .ymax = 1});
+  const auto front = map.CellCenter({40, 0});
+  const auto back = map.CellCenter({41, 0});
+  map.Mutable({40, 0}).AddHit(front);
+  map.Mutable({41, 0}).AddHit(back);
+  LaserScan scan;
+  scan.angle_min = 0.0;
+  scan.angle_increment = 0.01;
+  scan.range_max = 30.0;
+  scan.ranges = {static_cast<float>(back.x)};
+  MatcherOptions options;
+  options.kernelSize = 1;
+  const Pose2 pose{0.0, back.y, 0.0};
+  // GMapping's behaviour (no effective check): the back cell matches at distance 0.
+  EXPECT_NEAR(Score(map, pose, PrepareScan(scan, options), options), 1.0, 1e-6);
+  options.freeCellCheck = true;
+  // Matched against the front cell, 0.05 m away, not the back cell at distance 0.
+  EXPECT_NEAR(Score(map, pose, PrepareScan(scan, options), options), std::exp(-0.05 * 0.05 / options.sigma), 1e-6);
+}
+
+TEST(ImprovedProposal, SamplesAroundTheOptimumAndWeightsByTheNormaliser) {
+  const auto walls = Room();
+  MatcherOptions plain;
+  MatcherOptions improved = plain;
+  improved.improved_proposal = true;
+  const grid::OccupancyGrid map = MapFrom(walls, {{0, 0, 0}}, plain);
+  const Pose2 start{0.04, -0.03, 0.02};
+  const PreparedScan scan = PrepareScan(Simulate(walls, {}), plain);
+  const MatchResult a = MatchParticle(map, start, scan, plain);
+  const MatchResult zero = MatchParticle(map, start, scan, improved, {0.0, 0.0, 0.0});
+  const MatchResult noisy = MatchParticle(map, start, scan, improved, {1.5, -1.0, 2.0});
+  // Hill climbing is unchanged; the proposal mean stays within the sampled window.
+  EXPECT_EQ(a.score, zero.score);
+  EXPECT_LE(std::abs(zero.pose.x - a.pose.x), improved.llsamplerange);
+  EXPECT_LE(std::abs(zero.pose.theta - a.pose.theta), improved.lasamplerange);
+  // The weight is log Σ exp(l_j) over samples that include the optimum, so it exceeds its likelihood.
+  EXPECT_GT(zero.log_likelihood, a.log_likelihood);
+  // The noise moves the sampled pose, and only it.
+  EXPECT_NE(noisy.pose, zero.pose);
+  EXPECT_EQ(noisy.log_likelihood, zero.log_likelihood);
+  EXPECT_EQ(zero.evaluations, a.evaluations - 1 + 27);
+}
+
+TEST(IntegrateScanWithFreeSpace, ClearsCellsAlongTheBeam) {
+  grid::OccupancyGrid map(grid::GridOptions{.delta = 0.1, .xmin = -1, .ymin = -1, .xmax = 3, .ymax = 1});
+  LaserScan scan;
+  scan.angle_min = 0.0;
+  scan.angle_increment = 0.01;
+  scan.range_max = 30.0;
+  scan.ranges = {2.0f};
+  const MatcherOptions options;
+  IntegrateScanWithFreeSpace(map, {0.05, 0.05, 0.0}, PrepareScan(scan, options));
+  for (int x = 0; x < 20; ++x) {
+    ASSERT_NE(map.Find({x, 0}), nullptr) << x;
+    EXPECT_TRUE(map.Find({x, 0})->free()) << x;
+  }
+  EXPECT_TRUE(map.Find({20, 0})->occupied());
+}
+
+}  // namespace
+}  // namespace dgmap::matching
