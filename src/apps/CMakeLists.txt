@@ -10,3 +10,4 @@ target_link_libraries(dgmap PRIVATE dgmap_run dgmap_app_libraries CLI11::CLI11 d
 # The libraries the commands use; each layer's CMakeLists adds itself with
 # target_link_libraries(dgmap_app_libraries INTERFACE <target>).
 set_target_properties(dgmap PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
+dgmap_test(run_test SOURCES run_pipeline_test.cc LIBS dgmap_run)

@@ -112,6 +112,7 @@ RunSummary RunSlam(const RunRequest& request) {
   summary.scans_processed = session.filter().processed_scans();
   summary.slam_seconds = slam_seconds;
   const auto slam_done = Clock::now();
+  const double peak_memory_slam = PeakMemoryMegabytes();
 
   // Outputs: the trajectory first (cheapest and most valuable), then the map, the log, the stats.
   std::vector<io::StampedPose> trajectory;
@@ -120,10 +121,8 @@ RunSummary RunSlam(const RunRequest& request) {
   io::MapWriteOptions map_options;
   map_options.occ_thresh = request.parameters.node.occ_thresh;
   io::WriteMapFiles(session.BuildMap(), request.out / "map", map_options);
-  io::Log written = log;
-  written.frames.resize(trajectory.size());
-  if (!written.logged_poses.empty()) written.logged_poses.resize(trajectory.size());
-  io::WriteCorrectedCarmenLog(request.out / "corrected.clf", written, trajectory);
+  // Frames without a corrected pose (after an interruption) are left out of the corrected log.
+  io::WriteCorrectedCarmenLog(request.out / "corrected.clf", log, trajectory);
   const auto write_done = Clock::now();
 
   nlohmann::json stats;
@@ -144,6 +143,7 @@ RunSummary RunSlam(const RunRequest& request) {
                    {"ms_per_processed_scan", step_ms.empty() ? 0.0 : 1000.0 * slam_seconds / static_cast<double>(step_ms.size())}};
   stats["processed_scan_ms"] = step_ms;
   stats["peak_memory_mb"] = PeakMemoryMegabytes();
+  stats["peak_memory_mb_after_slam"] = peak_memory_slam;
   stats["parameters"] = config::ToJson(request.parameters);
   stats["reader"] = {{"skipped", report.skipped}, {"odometry_clamped", report.odometry_clamped},
                      {"reordered", report.reordered}, {"notes", report.notes}};

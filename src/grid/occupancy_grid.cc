@@ -7,7 +7,16 @@
 
 namespace dgmap::grid {
 
-void Cell::AddHit(geometry::Point2 p) {
+namespace {
+
+std::uint16_t ToOffset(double fraction) {
+  const double scaled = std::round(fraction * Cell::kOffsetScale);
+  return static_cast<std::uint16_t>(std::clamp(scaled, 0.0, Cell::kOffsetScale - 1.0));
+}
+
+}  // namespace
+
+void Cell::AddHit(double fx, double fy) {
   if (visits == std::numeric_limits<std::uint16_t>::max()) {
     // Saturated: halve both counts, which keeps the value hits / visits.
     hits = static_cast<std::uint16_t>(hits / 2);
@@ -15,9 +24,16 @@ void Cell::AddHit(geometry::Point2 p) {
   }
   ++hits;
   ++visits;
-  const float weight = 1.0f / static_cast<float>(hits);
-  mean_x += (static_cast<float>(p.x) - mean_x) * weight;
-  mean_y += (static_cast<float>(p.y) - mean_y) * weight;
+  const double weight = 1.0 / hits;
+  const double mean_x = offset_x / kOffsetScale, mean_y = offset_y / kOffsetScale;
+  offset_x = ToOffset(mean_x + (fx - mean_x) * weight);
+  offset_y = ToOffset(mean_y + (fy - mean_y) * weight);
+}
+
+void OccupancyGrid::AddHit(geometry::Point2 p) {
+  const double x = p.x * inverse_resolution_, y = p.y * inverse_resolution_;
+  const CellIndex c{FloorToInt(x), FloorToInt(y)};
+  Mutable(c).AddHit(x - c.x, y - c.y);
 }
 
 void Cell::AddMiss() {
@@ -31,17 +47,18 @@ void Cell::AddMiss() {
 OccupancyGrid::OccupancyGrid(const GridOptions& options)
     : resolution_(options.delta), inverse_resolution_(1.0 / options.delta) {
   assert(options.delta > 0.0);
-  const CellIndex min = WorldToCell({options.xmin, options.ymin});
-  const CellIndex max = WorldToCell({options.xmax, options.ymax});
-  origin_x_ = min.x >> kPatchBits;
-  origin_y_ = min.y >> kPatchBits;
-  width_ = std::max(1, (max.x >> kPatchBits) - origin_x_ + 1);
-  height_ = std::max(1, (max.y >> kPatchBits) - origin_y_ + 1);
-  patches_.resize(static_cast<std::size_t>(width_) * height_);
 }
 
 void OccupancyGrid::EnsurePatchInTable(int px, int py) {
   if (px >= origin_x_ && px < origin_x_ + width_ && py >= origin_y_ && py < origin_y_ + height_) return;
+  if (width_ == 0) {
+    // The first patch: start a table of 8 × 8 patches (12.8 m at 5 cm) around it.
+    origin_x_ = px - 4;
+    origin_y_ = py - 4;
+    width_ = height_ = 8;
+    patches_.assign(static_cast<std::size_t>(width_) * height_, nullptr);
+    return;
+  }
   // Grow by at least a quarter of the current size on the side that is left, so that a robot
   // exploring outward triggers O(log) reallocations.
   const int grow_x = std::max(width_ / 4, 4);

@@ -14,12 +14,16 @@
 
 namespace dgmap::grid {
 
-// What GMapping keeps per cell for matching: hit and visit counts and the mean hit point.
+// What GMapping keeps per cell for matching: hit and visit counts and the mean hit point. The mean
+// lies inside the cell (every hit does), so it is kept as an offset from the cell's corner in
+// 1/65536 of a cell: 8 bytes per cell instead of GMapping's 16, at 0.8 µm resolution for 5 cm cells.
 struct Cell {
-  float mean_x = 0.0f;
-  float mean_y = 0.0f;
+  std::uint16_t offset_x = 0;
+  std::uint16_t offset_y = 0;
   std::uint16_t hits = 0;
   std::uint16_t visits = 0;
+
+  static constexpr double kOffsetScale = 65536.0;
 
   bool known() const { return visits > 0; }
   // GMapping's cell value hits / visits, or -1 for a cell never visited.
@@ -28,7 +32,8 @@ struct Cell {
   bool occupied() const { return 10 * static_cast<int>(hits) > static_cast<int>(visits); }
   bool free() const { return 10 * static_cast<int>(hits) < static_cast<int>(visits) || visits == 0; }
 
-  void AddHit(geometry::Point2 p);
+  // A hit at the fractional position (fx, fy) ∈ [0, 1)² of the cell.
+  void AddHit(double fx, double fy);
   void AddMiss();
 };
 
@@ -50,7 +55,9 @@ struct Patch {
 
 struct GridOptions {
   double delta = 0.05;  // cell size in metres (slam_gmapping: delta)
-  // Initial extent in metres (slam_gmapping: xmin, ymin, xmax, ymax); the grid grows beyond it.
+  // slam_gmapping's initial map extent (xmin, ymin, xmax, ymax), accepted for compatibility. The
+  // grid grows in every direction as the robot explores and allocates only what scans touch, so
+  // these bound nothing; they are kept so that existing parameter files mean what they did.
   double xmin = -100.0;
   double ymin = -100.0;
   double xmax = 100.0;
@@ -86,6 +93,14 @@ class OccupancyGrid {
 
   // A writable cell: grows the grid and clones a shared patch as needed.
   Cell& Mutable(CellIndex c);
+  // Registers a hit at p in the cell that contains it, or a miss (a beam passed through).
+  void AddHit(geometry::Point2 p);
+  void AddMiss(CellIndex c) { Mutable(c).AddMiss(); }
+  // The mean hit point of a cell, in metres.
+  geometry::Point2 MeanHit(CellIndex c, const Cell& cell) const {
+    return {(c.x + cell.offset_x / Cell::kOffsetScale) * resolution_,
+            (c.y + cell.offset_y / Cell::kOffsetScale) * resolution_};
+  }
 
   // Number of allocated patches, and how many of them this grid owns alone.
   int allocated_patches() const;
@@ -103,7 +118,11 @@ class OccupancyGrid {
   void KnownBounds(CellIndex& min, CellIndex& max) const;
 
  private:
-  static int FloorToInt(double v) { return static_cast<int>(std::floor(v)); }
+  // floor() without a libm call (x86-64's baseline has no SSE4.1 rounding instruction).
+  static int FloorToInt(double v) {
+    const int truncated = static_cast<int>(v);
+    return truncated - (v < static_cast<double>(truncated) ? 1 : 0);
+  }
   void EnsurePatchInTable(int px, int py);
 
   double resolution_;

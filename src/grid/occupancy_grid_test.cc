@@ -13,11 +13,11 @@ TEST(Cell, ValueAndThresholds) {
   EXPECT_DOUBLE_EQ(cell.value(), -1.0);
   EXPECT_TRUE(cell.free());
   EXPECT_FALSE(cell.occupied());
-  cell.AddHit({1.0, 2.0});
-  cell.AddHit({3.0, 4.0});
+  cell.AddHit(0.1, 0.2);
+  cell.AddHit(0.3, 0.4);
   EXPECT_TRUE(cell.occupied());
-  EXPECT_FLOAT_EQ(cell.mean_x, 2.0f);
-  EXPECT_FLOAT_EQ(cell.mean_y, 3.0f);
+  EXPECT_NEAR(cell.offset_x / Cell::kOffsetScale, 0.2, 1e-4);
+  EXPECT_NEAR(cell.offset_y / Cell::kOffsetScale, 0.3, 1e-4);
   for (int i = 0; i < 18; ++i) cell.AddMiss();  // 2 / 20 = 0.1: neither occupied nor free
   EXPECT_FALSE(cell.occupied());
   EXPECT_FALSE(cell.free());
@@ -28,7 +28,7 @@ TEST(Cell, ValueAndThresholds) {
 TEST(Cell, SaturationKeepsTheRatio) {
   Cell cell;
   for (int i = 0; i < 70000; ++i) {
-    if (i % 4 == 0) cell.AddHit({0.0, 0.0});
+    if (i % 4 == 0) cell.AddHit(0.5, 0.5);
     else cell.AddMiss();
   }
   EXPECT_NEAR(cell.value(), 0.25, 0.01);
@@ -43,13 +43,25 @@ TEST(OccupancyGrid, WorldToCellFloorsIncludingNegatives) {
   EXPECT_NEAR(grid.CellCenter({-1, 2}).y, 0.125, 1e-12);
 }
 
+TEST(OccupancyGrid, MeanHitPointIsKeptInWorldUnits) {
+  OccupancyGrid grid(SmallGrid());
+  grid.AddHit({-0.012, 0.171});
+  grid.AddHit({-0.038, 0.159});
+  const CellIndex c = grid.WorldToCell({-0.02, 0.16});
+  ASSERT_NE(grid.Find(c), nullptr);
+  const geometry::Point2 mean = grid.MeanHit(c, *grid.Find(c));
+  EXPECT_NEAR(mean.x, -0.025, 1e-6);
+  EXPECT_NEAR(mean.y, 0.165, 1e-6);
+  EXPECT_EQ(grid.Find(c)->hits, 2);
+}
+
 TEST(OccupancyGrid, CopyOnWriteLeavesTheOriginalUntouched) {
   OccupancyGrid original(SmallGrid());
-  original.Mutable({3, 4}).AddHit({0.17, 0.22});
+  original.AddHit({0.17, 0.22});
   OccupancyGrid copy = original;
   EXPECT_EQ(original.unshared_patches(), 0);  // the one patch is shared now
-  copy.Mutable({3, 4}).AddHit({0.18, 0.23});
-  copy.Mutable({100, 100}).AddHit({5.0, 5.0});
+  copy.AddHit({0.18, 0.23});
+  copy.AddHit({5.0, 5.0});
   EXPECT_EQ(original.Find({3, 4})->hits, 1);
   EXPECT_EQ(copy.Find({3, 4})->hits, 2);
   EXPECT_EQ(original.Find({100, 100}), nullptr);
@@ -60,18 +72,18 @@ TEST(OccupancyGrid, CopyOnWriteLeavesTheOriginalUntouched) {
 
 TEST(OccupancyGrid, UnsharedPatchIsWrittenInPlace) {
   OccupancyGrid grid(SmallGrid());
-  grid.Mutable({1, 1}).AddHit({0.07, 0.07});
+  grid.AddHit({0.07, 0.07});
   const Cell* before = grid.Find({1, 1});
-  grid.Mutable({1, 1}).AddHit({0.07, 0.07});
+  grid.AddHit({0.07, 0.07});
   EXPECT_EQ(grid.Find({1, 1}), before);
 }
 
 TEST(OccupancyGrid, GrowsInEveryDirectionKeepingContent) {
   OccupancyGrid grid(SmallGrid());
-  grid.Mutable({0, 0}).AddHit({0.01, 0.01});
+  grid.AddHit({0.01, 0.01});
   const int width = grid.width();
   const CellIndex far[] = {{5000, 0}, {-5000, 0}, {0, 7000}, {0, -7000}, {-3000, 4000}};
-  for (CellIndex c : far) grid.Mutable(c).AddHit(grid.CellCenter(c));
+  for (CellIndex c : far) grid.AddHit(grid.CellCenter(c));
   EXPECT_GT(grid.width(), width);
   EXPECT_EQ(grid.Find({0, 0})->hits, 1);
   for (CellIndex c : far) {

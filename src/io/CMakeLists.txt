@@ -83,6 +83,7 @@ dgmap_test(io_test SOURCES ${DGMAP_IO_TEST_SOURCES}
   LIBS dgmap_io GTest::gmock ZLIB::ZLIB PNG::PNG)
 if(DGMAP_IO_HAS_BAG)
   target_link_libraries(io_test PRIVATE dgmap::ros_bag)
+  target_compile_definitions(io_test PRIVATE DGMAP_IO_HAS_BAG)
 endif()
 # Where the benchmark datasets are when the test runs outside ctest (ctest sets DGMAP_DATASETS).
 target_compile_definitions(io_test PRIVATE DGMAP_IO_DEFAULT_DATASETS="${DGMAP_DATASETS_DIR}")

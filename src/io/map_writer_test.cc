@@ -19,9 +19,8 @@ using testing::ScratchDirectory;
 
 // Sets a cell's counts by adding hits and misses, as the filter does.
 void SetCell(grid::OccupancyGrid& grid, grid::CellIndex index, int hits, int misses) {
-  grid::Cell& cell = grid.Mutable(index);
-  for (int i = 0; i < hits; ++i) cell.AddHit(grid.CellCenter(index));
-  for (int i = 0; i < misses; ++i) cell.AddMiss();
+  for (int i = 0; i < hits; ++i) grid.AddHit(grid.CellCenter(index));
+  for (int i = 0; i < misses; ++i) grid.AddMiss(index);
 }
 
 // A 3 × 2 block of cells at x -1..1, y 4..5 (resolution 0.1):

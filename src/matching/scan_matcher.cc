@@ -21,6 +21,37 @@ inline int FloorToInt(double v) {
   return truncated - (v < static_cast<double>(truncated) ? 1 : 0);
 }
 
+// exp(-a) for a ≥ 0. Score arguments are small (d² / sigma with d under two cells: at most 0.4 with
+// the defaults), where a table with linear interpolation is within 2e-9 of exp and much cheaper
+// than a libm call in this latency-bound loop; larger arguments take std::exp.
+constexpr int kExpTableSize = 4096;
+constexpr double kExpTableRange = 0.5;
+
+constexpr double TaylorExpNegative(double a) {
+  double term = 1.0, sum = 1.0;
+  for (int k = 1; k < 25; ++k) {
+    term *= -a / k;
+    sum += term;
+  }
+  return sum;
+}
+
+constexpr std::array<double, kExpTableSize + 2> MakeExpTable() {
+  std::array<double, kExpTableSize + 2> table{};
+  for (int i = 0; i < kExpTableSize + 2; ++i) table[i] = TaylorExpNegative(kExpTableRange * i / kExpTableSize);
+  return table;
+}
+
+constexpr std::array<double, kExpTableSize + 2> kExpTable = MakeExpTable();
+
+inline double ExpNegative(double a) {
+  if (a >= kExpTableRange) return std::exp(-a);
+  const double position = a * (kExpTableSize / kExpTableRange);
+  const int index = static_cast<int>(position);
+  const double fraction = position - index;
+  return kExpTable[index] + fraction * (kExpTable[index + 1] - kExpTable[index]);
+}
+
 // The beam origin (the laser centre) in the world for a robot at `pose`.
 Point2 LaserOrigin(const Pose2& pose, const PreparedScan& scan) {
   return geometry::Transform(pose, scan.mount.translation());
@@ -39,37 +70,44 @@ class KernelSearch {
   KernelSearch(const OccupancyGrid& map, int kernel_size, bool free_cell_check)
       : map_(map), kernel_(kernel_size), free_cell_check_(free_cell_check) {}
 
-  double NearestSquared(double hx, double hy, CellIndex hit, int free_dx, int free_dy) const {
+  // (ex, ey): the endpoint in cell units (world / delta), inside cell `hit`. Returns the squared
+  // distance in cell units.
+  double NearestSquared(double ex, double ey, CellIndex hit, int free_dx, int free_dy) const {
     const int margin = kernel_ + 1;  // the free-cell neighbour is at most one cell further out
     const int local_x = hit.x & grid::kPatchMask;
     const int local_y = hit.y & grid::kPatchMask;
+    // The endpoint relative to the corner of its cell.
+    const double fx = ex - hit.x, fy = ey - hit.y;
     if (local_x >= margin && local_x < grid::kPatchSize - margin && local_y >= margin &&
         local_y < grid::kPatchSize - margin) {
       // Fast path: the whole neighbourhood lies in one patch.
       const grid::Patch* patch = map_.FindPatch(hit.x >> grid::kPatchBits, hit.y >> grid::kPatchBits);
       if (!patch) return -1.0;
-      return Search(hx, hy, [&](int dx, int dy) -> const Cell* {
+      return Search(fx, fy, [&](int dx, int dy) -> const Cell* {
         return &patch->at(local_x + dx, local_y + dy);
       }, free_dx, free_dy);
     }
-    return Search(hx, hy, [&](int dx, int dy) { return map_.Find({hit.x + dx, hit.y + dy}); },
+    return Search(fx, fy, [&](int dx, int dy) { return map_.Find({hit.x + dx, hit.y + dy}); },
                   free_dx, free_dy);
   }
 
  private:
   template <typename Lookup>
-  double Search(double hx, double hy, const Lookup& lookup, int free_dx, int free_dy) const {
+  double Search(double fx, double fy, const Lookup& lookup, int free_dx, int free_dy) const {
+    constexpr double kScale = 1.0 / Cell::kOffsetScale;
     double best = -1.0;
     for (int dx = -kernel_; dx <= kernel_; ++dx) {
+      const double relative_x = fx - dx;
       for (int dy = -kernel_; dy <= kernel_; ++dy) {
         const Cell* cell = lookup(dx, dy);
-        if (cell == nullptr || !cell->occupied()) continue;
+        // Most cells around an endpoint are unknown (visits 0), which this test rejects too.
+        if (cell == nullptr || 10 * static_cast<int>(cell->hits) <= static_cast<int>(cell->visits)) continue;
         if (free_cell_check_) {
           const Cell* behind = lookup(dx + free_dx, dy + free_dy);
           if (behind != nullptr && !behind->free()) continue;
         }
-        const double mx = hx - cell->mean_x;
-        const double my = hy - cell->mean_y;
+        const double mx = relative_x - cell->offset_x * kScale;
+        const double my = fy - dy - cell->offset_y * kScale;
         const double d2 = mx * mx + my * my;
         if (best < 0.0 || d2 < best) best = d2;
       }
@@ -82,22 +120,26 @@ class KernelSearch {
   bool free_cell_check_;
 };
 
-// Calls visit(squared_distance_or_negative) for every matched beam at `pose`.
+// Calls visit(squared_distance_in_metres_or_negative) for every matched beam at `pose`.
 template <typename Visit>
 void ForEachMatchedBeam(const OccupancyGrid& map, const Pose2& pose, const PreparedScan& scan,
                         const MatcherOptions& options, Visit&& visit) {
   const double c = std::cos(pose.theta);
   const double s = std::sin(pose.theta);
   const Point2 origin = LaserOrigin(pose, scan);
+  // Work in cell units, so that cell indexes are floors and offsets need no scaling.
   const double inverse_resolution = 1.0 / map.resolution();
+  const double squared_resolution = map.resolution() * map.resolution();
+  const double ox = origin.x * inverse_resolution, oy = origin.y * inverse_resolution;
   const KernelSearch search(map, options.kernelSize, options.freeCellCheck);
   for (const PreparedScan::Beam& beam : scan.beams) {
     if (!beam.matched) continue;
     const double dx = c * beam.cos_angle - s * beam.sin_angle;
     const double dy = s * beam.cos_angle + c * beam.sin_angle;
-    const double hx = origin.x + beam.range * dx;
-    const double hy = origin.y + beam.range * dy;
-    const CellIndex hit{FloorToInt(hx * inverse_resolution), FloorToInt(hy * inverse_resolution)};
+    const double range = beam.range * inverse_resolution;
+    const double ex = ox + range * dx;
+    const double ey = oy + range * dy;
+    const CellIndex hit{FloorToInt(ex), FloorToInt(ey)};
     // The neighbour cell one step back towards the laser: each component of √2·direction rounded,
     // so (−1, 0) for a beam along +x and (−1, −1) along the diagonal.
     int free_dx = 0, free_dy = 0;
@@ -105,7 +147,8 @@ void ForEachMatchedBeam(const OccupancyGrid& map, const Pose2& pose, const Prepa
       free_dx = -static_cast<int>(std::lround(std::numbers::sqrt2 * dx));
       free_dy = -static_cast<int>(std::lround(std::numbers::sqrt2 * dy));
     }
-    visit(search.NearestSquared(hx, hy, hit, free_dx, free_dy));
+    const double d2 = search.NearestSquared(ex, ey, hit, free_dx, free_dy);
+    visit(d2 < 0.0 ? d2 : d2 * squared_resolution);
   }
 }
 
@@ -138,7 +181,7 @@ double Score(const OccupancyGrid& map, const Pose2& pose, const PreparedScan& sc
   double score = 0.0;
   const double inverse_sigma = 1.0 / options.sigma;
   ForEachMatchedBeam(map, pose, scan, options, [&](double d2) {
-    if (d2 >= 0.0) score += std::exp(-d2 * inverse_sigma);
+    if (d2 >= 0.0) score += ExpNegative(d2 * inverse_sigma);
   });
   return score;
 }
@@ -151,7 +194,7 @@ LikelihoodAndScore Likelihood(const OccupancyGrid& map, const Pose2& pose, const
   const double miss = -0.5 * inverse_lsigma;  // GMapping's null likelihood for an unmatched beam
   ForEachMatchedBeam(map, pose, scan, options, [&](double d2) {
     if (d2 >= 0.0) {
-      result.score += std::exp(-d2 * inverse_sigma);
+      result.score += ExpNegative(d2 * inverse_sigma);
       result.log_likelihood -= d2 * inverse_lsigma;
       ++result.matched_beams;
     } else {
@@ -304,7 +347,7 @@ void IntegrateScan(OccupancyGrid& map, const Pose2& pose, const PreparedScan& sc
     if (!beam.registered) continue;
     const Point2 hit{origin.x + beam.range * (c * beam.cos_angle - s * beam.sin_angle),
                      origin.y + beam.range * (s * beam.cos_angle + c * beam.sin_angle)};
-    map.Mutable(map.WorldToCell(hit)).AddHit(hit);
+    map.AddHit(hit);
   }
 }
 
@@ -325,7 +368,7 @@ void IntegrateScanWithFreeSpace(OccupancyGrid& map, const Pose2& pose, const Pre
     const int dx = std::abs(end.x - x), dy = -std::abs(end.y - y);
     int error = dx + dy;
     while (x != end.x || y != end.y) {
-      map.Mutable({x, y}).AddMiss();
+      map.AddMiss({x, y});
       const int e2 = 2 * error;
       if (e2 >= dy) {
         error += dy;
@@ -336,9 +379,7 @@ void IntegrateScanWithFreeSpace(OccupancyGrid& map, const Pose2& pose, const Pre
         y += step_y;
       }
     }
-    if (beam.registered) {
-      map.Mutable(end).AddHit(hit);
-    }
+    if (beam.registered) map.AddHit(hit);
   }
 }
 

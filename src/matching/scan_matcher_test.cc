@@ -93,8 +93,8 @@ TEST(Score, HitBehindAnotherHitIsRejected) {
   grid::OccupancyGrid map(grid::GridOptions{.delta = 0.05, .xmin = -1, .ymin = -1, .xmax = 3, .ymax = 1});
   const auto front = map.CellCenter({40, 0});
   const auto back = map.CellCenter({41, 0});
-  map.Mutable({40, 0}).AddHit(front);
-  map.Mutable({41, 0}).AddHit(back);
+  map.AddHit(front);
+  map.AddHit(back);
   LaserScan scan;
   scan.angle_min = 0.0;
   scan.angle_increment = 0.01;
