@@ -51,8 +51,8 @@ TEST(RunSlam, IntelBagAtDefaults) {
 }
 
 TEST(RunSlam, AcesDerivedCarmenLogAtDefaults) {
-  RunRequest request = Request("aces", "aces.derived.clf.gz", "aces");
-  request.read.carmen.range_max = 50.0;  // ACES' "no return" value; FLASER lines do not carry it
+  // FLASER lines carry no range limit: the reader detects ACES' "no return" value, 50 m.
+  const RunRequest request = Request("aces", "aces.derived.clf.gz", "aces");
   const RunSummary summary = RunSlam(request);
   EXPECT_EQ(summary.scans_read, 7374u);
   const nlohmann::json stats = ReadStats(request.out);

@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstddef>
 #include <span>
+#include <sstream>
 #include <string_view>
 #include <system_error>
 #include <vector>
@@ -251,10 +252,47 @@ class CarmenParser {
       frame.scan = std::move(parsed.scan);
       log.frames.push_back(std::move(frame));
     }
+    DetectNoReturnValue(log);
     return log;
   }
 
  private:
+  // FLASER/RLASER frames whose range_max no option or PARAM line gave (0) get the detected "no
+  // return" value (see CarmenOptions::range_max).
+  void DetectNoReturnValue(Log& log) {
+    constexpr double kDefaultRangeMax = 80.0;
+    float largest = 0.0f;
+    std::size_t largest_count = 0, beams = 0, frames = 0;
+    for (const geometry::SensorFrame& frame : log.frames) {
+      if (frame.scan.range_max > 0.0) continue;
+      ++frames;
+      for (const float r : frame.scan.ranges) {
+        if (!std::isfinite(r)) continue;
+        ++beams;
+        if (r > largest) {
+          largest = r;
+          largest_count = 1;
+        } else if (r == largest) {
+          ++largest_count;
+        }
+      }
+    }
+    if (frames == 0) return;
+    const bool saturated = largest_count >= 10 && largest_count * 1000 >= beams;
+    const double range_max = saturated ? static_cast<double>(largest) : kDefaultRangeMax;
+    for (geometry::SensorFrame& frame : log.frames) {
+      if (frame.scan.range_max <= 0.0) frame.scan.range_max = range_max;
+    }
+    std::ostringstream note;
+    if (saturated) {
+      note << "range_max " << largest << " m: the log's largest reading, on " << largest_count << " of "
+           << beams << " beams, taken as the no-return value";
+    } else {
+      note << "range_max " << kDefaultRangeMax << " m (default; no PARAM line or option gave one)";
+    }
+    report_.notes.push_back(note.str());
+  }
+
   // Stable-sorts by stamp and returns how many entries were earlier than their predecessor.
   template <typename T, typename StampOf>
   static std::size_t SortByStamp(std::vector<T>& items, StampOf stamp_of) {

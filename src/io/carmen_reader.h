@@ -33,7 +33,10 @@ struct CarmenOptions {
   // CARMEN has no minimum range; FLASER/RLASER have no maximum (PARAM robot_*_laser_max overrides;
   // ROBOTLASER and RAWLASER lines carry their own).
   double range_min = 0.0;
-  double range_max = 80.0;
+  // 0: detect. The log's largest reading, when it occurs on at least 0.1 % of the beams (and 10
+  // times), is taken as the scanner's "no return" value and becomes range_max, so those readings
+  // are invalid (81.83 m in Intel's log, 50 m in ACES'); otherwise 80 m, a SICK LMS's range.
+  double range_max = 0.0;
   // Take a scan's odometry from the ODOM lines, interpolated at the scan stamp, instead of the
   // odometry the FLASER/ROBOTLASER line carries.
   bool interpolate_odometry = false;

@@ -356,3 +356,31 @@ TEST(ReadCarmenLog, RejectsMissingFilesAndRawLaserWithoutOdometry) {
 
 }  // namespace
 }  // namespace dgmap::io
+
+namespace dgmap::io {
+namespace {
+
+// FLASER lines carry no range limit: a reading that recurs as the log's maximum is the scanner's
+// "no return" value and becomes range_max, so it never reaches the matcher as a hit.
+TEST(ReadCarmenLog, DetectsTheNoReturnValue) {
+  testing::ScratchDirectory directory;
+  const auto path = directory / "saturated.clf";
+  std::string text;
+  for (int i = 0; i < 20; ++i)
+    text += "FLASER 4 1.0 50.00 2.5 50.00 0 0 0 0 0 0 " + std::to_string(i) + " host 0\n";
+  testing::WriteFile(path, text);
+  ReadReport report;
+  const Log log = ReadCarmenLog(path, {}, &report);
+  EXPECT_EQ(log.frames[0].scan.range_max, 50.0);
+  EXPECT_FALSE(log.frames[0].scan.is_valid(1));
+  EXPECT_TRUE(log.frames[0].scan.is_valid(2));
+  ASSERT_EQ(report.notes.size(), 1u);
+  EXPECT_NE(report.notes[0].find("no-return"), std::string::npos);
+
+  CarmenOptions given;
+  given.range_max = 60.0;
+  EXPECT_EQ(ReadCarmenLog(path, given).frames[0].scan.range_max, 60.0);
+}
+
+}  // namespace
+}  // namespace dgmap::io
