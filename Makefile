@@ -16,7 +16,7 @@ build: deps
 	cmake --build $(BUILD) -j $(JOBS)
 
 demo: build
-	scripts/demo
+	scripts/demo $(BUILD)
 
 test: build
 	scripts/run-tests $(BUILD)
