@@ -13,16 +13,6 @@
 #include <vector>
 
 namespace dgmap::eval {
-namespace {
-
-void WriteText(const std::filesystem::path& path, const std::string& text) {
-  std::ofstream file(path, std::ios::binary);
-  if (file) file << text;
-  if (file) file.close();
-  if (!file) {
-    throw std::runtime_error(path.string() + ": cannot write: " + std::strerror(errno));
-  }
-}
 
 std::string EscapeXml(std::string_view text) {
   std::string escaped;
@@ -45,6 +35,17 @@ std::string EscapeXml(std::string_view text) {
     }
   }
   return escaped;
+}
+
+namespace {
+
+void WriteText(const std::filesystem::path& path, const std::string& text) {
+  std::ofstream file(path, std::ios::binary);
+  if (file) file << text;
+  if (file) file.close();
+  if (!file) {
+    throw std::runtime_error(path.string() + ": cannot write: " + std::strerror(errno));
+  }
 }
 
 constexpr const char* kSeriesColors[] = {"#1f77b4", "#d62728", "#2ca02c",

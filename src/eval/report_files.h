@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <span>
 #include <string>
+#include <string_view>
 
 #include "eval/map_image.h"
 #include "eval/metric.h"
@@ -17,6 +18,9 @@ namespace dgmap::eval {
 
 // One line "t1 t2 dx dy dtheta trans_err rot_err_deg" per relation, in the report's order, so line
 // i is relation i; an unmatched relation's errors are "nan". Metres, radians (dtheta), degrees.
+// Escapes &, <, > and " for XML and HTML text and attributes.
+std::string EscapeXml(std::string_view text);
+
 void WritePerRelation(const std::filesystem::path& path, const Report& report);
 
 // One curve of the error plot; the report must outlive the call.

@@ -10,31 +10,10 @@
 #include <string_view>
 #include <vector>
 
+#include "eval/report_files.h"
+
 namespace dgmap::report {
 namespace {
-
-std::string EscapeXml(std::string_view text) {
-  std::string escaped;
-  for (const char c : text) {
-    switch (c) {
-      case '&':
-        escaped += "&amp;";
-        break;
-      case '<':
-        escaped += "&lt;";
-        break;
-      case '>':
-        escaped += "&gt;";
-        break;
-      case '"':
-        escaped += "&quot;";
-        break;
-      default:
-        escaped += c;
-    }
-  }
-  return escaped;
-}
 
 // A step of 1, 2 or 5 times a power of ten that cuts `range` into at most about `ticks` parts.
 double TickStep(double range, int ticks) {
@@ -180,7 +159,7 @@ std::string TrajectoryOverlaySvg(const eval::MapImage& map,
     fmt::format_to(out,
                    "<polyline class=\"trajectory\" data-label=\"{}\" fill=\"none\" "
                    "stroke=\"{}\" stroke-width=\"{:.2f}\" stroke-linejoin=\"round\"{} points=\"",
-                   EscapeXml(trajectory.label), trajectory.color, line_width,
+                   eval::EscapeXml(trajectory.label), trajectory.color, line_width,
                    trajectory.dashed ? fmt::format(" stroke-dasharray=\"{:.1f} {:.1f}\"",
                                                    4.0 * line_width, 2.0 * line_width)
                                      : "");
@@ -217,7 +196,7 @@ std::string TrajectoryOverlaySvg(const eval::MapImage& map,
                    series[i].dashed ? fmt::format(" stroke-dasharray=\"{:.1f} {:.1f}\"",
                                                   4.0 * line_width, 2.0 * line_width)
                                     : "",
-                   min_x + 3.0 * font_size, y, EscapeXml(series[i].label));
+                   min_x + 3.0 * font_size, y, eval::EscapeXml(series[i].label));
   }
   fmt::format_to(out, "</g>\n</svg>\n");
   return fmt::to_string(svg);
@@ -303,7 +282,7 @@ std::string ScanTimeSvg(std::span<const ScanTimeSeries> series) {
     fmt::format_to(out,
                    "<g class=\"legend\"><rect x=\"{:.2f}\" y=\"{:.2f}\" width=\"12\" "
                    "height=\"4\" fill=\"{}\"/><text x=\"{:.2f}\" y=\"{:.2f}\">{}</text></g>\n",
-                   x, y - 4.0, curve.color, x + 18.0, y + 1.0, EscapeXml(legend));
+                   x, y - 4.0, curve.color, x + 18.0, y + 1.0, eval::EscapeXml(legend));
   }
   fmt::format_to(out, "</svg>\n");
   return fmt::to_string(svg);

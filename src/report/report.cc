@@ -20,29 +20,6 @@ namespace {
 
 constexpr const char* kNone = "–";
 
-std::string EscapeHtml(std::string_view text) {
-  std::string escaped;
-  for (const char c : text) {
-    switch (c) {
-      case '&':
-        escaped += "&amp;";
-        break;
-      case '<':
-        escaped += "&lt;";
-        break;
-      case '>':
-        escaped += "&gt;";
-        break;
-      case '"':
-        escaped += "&quot;";
-        break;
-      default:
-        escaped += c;
-    }
-  }
-  return escaped;
-}
-
 // The value at a path of keys, or null when any key is missing.
 const nlohmann::json* Find(const nlohmann::json& json, std::initializer_list<const char*> keys) {
   const nlohmann::json* node = &json;
@@ -188,13 +165,13 @@ void WriteTable(const ReportInput& input, fmt::memory_buffer& html) {
   fmt::format_to(out, "<table class=\"summary\">\n<thead><tr><th></th>");
   for (std::size_t i = 0; i < input.runs.size(); ++i) {
     fmt::format_to(out, "<th><span class=\"swatch\" style=\"background:{}\"></span>{}</th>",
-                   RunColor(i), EscapeHtml(input.runs[i].label));
+                   RunColor(i), eval::EscapeXml(input.runs[i].label));
   }
   fmt::format_to(out, "</tr></thead>\n<tbody>\n");
   for (const TableRow& row : SummaryRows(input)) {
-    fmt::format_to(out, "<tr><th>{}</th>", EscapeHtml(row.name));
+    fmt::format_to(out, "<tr><th>{}</th>", eval::EscapeXml(row.name));
     for (std::size_t i = 0; i < input.runs.size(); ++i) {
-      fmt::format_to(out, "<td>{}</td>", EscapeHtml(row.value(input.runs[i])));
+      fmt::format_to(out, "<td>{}</td>", eval::EscapeXml(row.value(input.runs[i])));
     }
     fmt::format_to(out, "</tr>\n");
   }
@@ -206,7 +183,7 @@ void WriteFigure(std::string_view css_class, std::string_view uri, std::string_v
   fmt::format_to(std::back_inserter(html),
                  "<figure class=\"{0}\"><img class=\"{0}\" src=\"{1}\" alt=\"{2}\">"
                  "<figcaption>{2}</figcaption></figure>\n",
-                 css_class, uri, EscapeHtml(caption));
+                 css_class, uri, eval::EscapeXml(caption));
 }
 
 constexpr std::string_view kStyle = R"(
@@ -277,7 +254,7 @@ std::string ReportHtml(const ReportInput& input, const ReportPictures& pictures)
   fmt::format_to(out,
                  "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
                  "<title>{0}</title>\n<style>{1}</style>\n</head>\n<body>\n<h1>{0}</h1>\n",
-                 EscapeHtml(title), kStyle);
+                 eval::EscapeXml(title), kStyle);
 
   std::vector<std::string> notes = input.notes;
   for (const RunOutput& run : input.runs) {
@@ -285,7 +262,7 @@ std::string ReportHtml(const ReportInput& input, const ReportPictures& pictures)
   }
   notes.insert(notes.end(), pictures.notes.begin(), pictures.notes.end());
   for (const std::string& note : notes) {
-    fmt::format_to(out, "<p class=\"note\">{}</p>\n", EscapeHtml(note));
+    fmt::format_to(out, "<p class=\"note\">{}</p>\n", eval::EscapeXml(note));
   }
 
   WriteTable(input, html);
