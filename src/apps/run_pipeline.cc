@@ -25,7 +25,7 @@ namespace {
 
 std::atomic<bool> stop_requested{false};
 
-extern "C" void RequestStop(int) { stop_requested = true; }
+void RequestStop(int) { stop_requested = true; }
 
 // Installs SIGINT/SIGTERM handlers for the run and restores the previous ones afterwards, so an
 // interrupted run still writes what it has computed.
