@@ -1,17 +1,102 @@
 #include "apps/backend_factory.h"
 
+#include <cstdlib>
+
+#include "transport/sockets.h"
+#include "transport/stateful_backend.h"
+#include "transport/stateless_backend.h"
+#include "transport/threads_backend.h"
+#include "transport/worker_process.h"
+#include "transport/worker_server.h"
+
 namespace dgmap::apps {
+namespace {
+
+// The program to spawn workers with: this one (it is `dgmap`), or $DGMAP_WORKER_PROGRAM.
+std::filesystem::path WorkerProgram() {
+  if (const char* program = std::getenv("DGMAP_WORKER_PROGRAM");
+      program != nullptr && *program != '\0')
+    return program;
+  return transport::SelfExecutable();
+}
+
+// The PIDs of --spawn-workers' processes, so that a test can check they are gone afterwards.
+nlohmann::json WithSpawned(nlohmann::json accounting,
+                           const std::vector<transport::WorkerProcess>& spawned) {
+  nlohmann::json pids = nlohmann::json::array();
+  for (const transport::WorkerProcess& worker : spawned) pids.push_back(worker.pid());
+  accounting["spawned_worker_pids"] = pids;
+  return accounting;
+}
+
+}  // namespace
 
 BackendHandle MakeBackend(const config::Parameters& parameters, int spawn_workers) {
   const config::DistributedOptions& distributed = parameters.distributed;
   BackendHandle handle;
-  if (distributed.mode == "classical") {
+  if (distributed.mode == "classical" || distributed.mode == "threads") {
     if (spawn_workers > 0 || !distributed.workers.empty())
-      throw config::ParameterError("mode classical takes no workers; use --mode stateless or stateful");
-    handle.backend = std::make_unique<filter::InProcessBackend>();
+      throw config::ParameterError("mode " + distributed.mode +
+                                   " takes no workers; use --mode stateless or stateful");
+    if (distributed.mode == "classical") {
+      handle.backend = std::make_unique<filter::InProcessBackend>();
+    } else {
+      auto backend = std::make_unique<transport::ThreadsBackend>(distributed.local_workers);
+      const int threads = backend->threads();
+      handle.accounting = [threads] {
+        return nlohmann::json{{"architecture", "threads"}, {"threads", threads}};
+      };
+      handle.backend = std::move(backend);
+    }
     return handle;
   }
-  throw config::ParameterError("mode '" + distributed.mode + "' is not available in this build");
+  if (distributed.mode != "stateless" && distributed.mode != "stateful")
+    throw config::ParameterError("mode '" + distributed.mode + "' is not available in this build");
+  if (spawn_workers < 0) throw config::ParameterError("--spawn-workers must not be negative");
+  std::vector<std::string> endpoints = distributed.workers;
+  if (endpoints.empty() && spawn_workers == 0 && distributed.local_workers == 0)
+    throw config::ParameterError(
+        "mode " + distributed.mode +
+        " needs workers: --workers EP1,EP2, --spawn-workers K or --local-workers L");
+  transport::LogToStandardError(spdlog::level::warn);
+  transport::KeepFreedMemory();
+  auto spawned = std::make_shared<std::vector<transport::WorkerProcess>>();
+  transport::SpawnOptions spawn;
+  spawn.extra = {"--threads", "1", "--quiet"};
+  for (int k = 0; k < spawn_workers; ++k) {
+    spawned->push_back(transport::WorkerProcess::Spawn(WorkerProgram(), spawn));
+    endpoints.push_back(spawned->back().endpoint());
+  }
+  handle.resources = spawned;
+  if (distributed.mode == "stateless") {
+    transport::StatelessOptions options;
+    options.endpoints = endpoints;
+    options.local_threads = distributed.local_workers;
+    auto backend = std::make_unique<transport::StatelessBackend>(options);
+    transport::StatelessBackend* raw = backend.get();
+    handle.accounting = [raw, spawned] { return WithSpawned(raw->AccountingJson(), *spawned); };
+    handle.backend = std::move(backend);
+  } else {
+    transport::StatefulOptions options;
+    options.endpoints = endpoints;
+    options.local_threads = distributed.local_workers;
+    options.split = distributed.split;
+    try {
+      transport::ParseSplit(options.split);
+    } catch (const std::invalid_argument& error) {
+      throw config::ParameterError(std::string("--split: ") + error.what());
+    }
+    std::unique_ptr<transport::StatefulBackend> backend;
+    try {
+      backend = std::make_unique<transport::StatefulBackend>(options);
+    } catch (const std::invalid_argument& error) {
+      throw config::ParameterError(error.what());
+    }
+    transport::StatefulBackend* raw = backend.get();
+    handle.accounting = [raw, spawned] { return WithSpawned(raw->AccountingJson(), *spawned); };
+    handle.backend = std::move(backend);
+  }
+  return handle;
 }
 
 }  // namespace dgmap::apps

@@ -1,5 +1,6 @@
 #pragma once
-// Chooses the matching back end from the distributed parameters (mode, workers, local_workers).
+// Chooses the matching back end from the distributed parameters (mode, workers, local_workers,
+// split) and starts the worker processes of --spawn-workers.
 
 #include <functional>
 #include <memory>
@@ -12,14 +13,16 @@
 namespace dgmap::apps {
 
 struct BackendHandle {
+  // Whatever must outlive the back end (spawned worker processes, …). Declared first so that it
+  // is destroyed last: the back end says goodbye to its workers before they are stopped.
+  std::shared_ptr<void> resources;
   std::unique_ptr<filter::MatchingBackend> backend;
   // Traffic and load figures for stats.json (empty for back ends without any).
   std::function<nlohmann::json()> accounting;
-  // Whatever else must live as long as the back end (spawned worker processes, …).
-  std::shared_ptr<void> resources;
 };
 
-// Throws config::ParameterError for a mode this build cannot run.
+// Throws config::ParameterError for a mode this build cannot run or inconsistent settings, and
+// std::runtime_error when a spawned worker does not start.
 BackendHandle MakeBackend(const config::Parameters& parameters, int spawn_workers);
 
 }  // namespace dgmap::apps

@@ -136,8 +136,8 @@ TEST(SlamBridge, BadParametersNameTheirOrigin) {
     EXPECT_NE(std::string(error.what()).find("/slam_gmapping/particle"), std::string::npos);
   }
   EXPECT_THROW(SlamBridge({{"particles", "many", "x"}}), std::runtime_error);
-  EXPECT_THROW(SlamBridge({{"mode", "stateless", "x"}, {"workers", "tcp://127.0.0.1:1", "x"}}),
-               std::runtime_error);
+  // A distributed mode without any worker or local thread to do the matching.
+  EXPECT_THROW(SlamBridge({{"mode", "stateless", "x"}}), std::runtime_error);
 }
 
 // The node must compute what `dgmap run` computes from the same frames: same trajectory file,

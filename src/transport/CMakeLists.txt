@@ -1,1 +1,43 @@
-# (layer: transport)
+# (layer: transport) The wire format (Protocol Buffers + zstd), ZeroMQ sockets, the worker server
+# and the matching back ends that are not in-process: local threads, Stateless and Stateful.
+# Depends on filter (the MatchingBackend interface and ProcessParticle) and below.
+find_package(Protobuf REQUIRED)
+find_package(cppzmq REQUIRED)
+find_package(zstd REQUIRED)
+find_package(spdlog REQUIRED)
+find_package(nlohmann_json REQUIRED)
+
+# Generated code is compiled without our -Werror and its headers are system headers for us; it
+# is included as "transport/wire.pb.h".
+set(DGMAP_PROTO_OUT ${PROJECT_BINARY_DIR}/generated/transport)
+file(MAKE_DIRECTORY ${DGMAP_PROTO_OUT})
+add_library(dgmap_wire_proto STATIC)
+protobuf_generate(TARGET dgmap_wire_proto LANGUAGE cpp
+  PROTOS ${CMAKE_CURRENT_SOURCE_DIR}/wire.proto
+  IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR}
+  PROTOC_OUT_DIR ${DGMAP_PROTO_OUT})
+target_include_directories(dgmap_wire_proto SYSTEM PUBLIC ${PROJECT_BINARY_DIR}/generated)
+target_link_libraries(dgmap_wire_proto PUBLIC protobuf::libprotobuf)
+
+add_library(dgmap_transport
+  accounting.cc
+  keyed_map.cc
+  patch_cache.cc
+  sockets.cc
+  stateful_backend.cc
+  stateless_backend.cc
+  thread_team.cc
+  threads_backend.cc
+  wire_codec.cc
+  worker_process.cc
+  worker_server.cc)
+target_link_libraries(dgmap_transport
+  PUBLIC dgmap_filter dgmap_wire_proto cppzmq nlohmann_json::nlohmann_json Threads::Threads
+  PRIVATE zstd::libzstd_shared spdlog::spdlog dgmap_warnings)
+target_link_libraries(dgmap_app_libraries INTERFACE dgmap_transport)
+
+# The shared back-end suite and the robustness tests start real `dgmap worker` processes.
+dgmap_test(transport_test
+  SOURCES backend_suite_test.cc cli_test.cc keyed_map_test.cc robustness_test.cc wire_codec_test.cc
+  LIBS dgmap_transport dgmap_io spdlog::spdlog)
+add_dependencies(transport_test dgmap)

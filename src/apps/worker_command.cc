@@ -1,0 +1,74 @@
+// `dgmap worker --endpoint tcp://HOST:PORT [--threads T]`: a helping robot's matching service for
+// both architectures. It runs until SIGINT/SIGTERM, serves any number of main robots, and can be
+// started before or after them. Its first line on standard output is "dgmap worker: listening on
+// ENDPOINT" (with the port resolved when PORT is *), which is how `--spawn-workers` finds it.
+
+#include <signal.h>
+
+#include <atomic>
+#include <cstdio>
+#include <memory>
+
+#include <spdlog/spdlog.h>
+
+#include "apps/command.h"
+#include "transport/sockets.h"
+#include "transport/worker_server.h"
+
+namespace dgmap::apps {
+namespace {
+
+std::atomic<bool> stop_worker{false};
+
+extern "C" void StopWorker(int) { stop_worker = true; }
+
+struct WorkerArguments {
+  transport::WorkerOptions options;
+  int cache_mb = 32;
+  int max_message_mb = 64;
+  bool quiet = false;
+};
+
+void Setup(CLI::App& program) {
+  auto arguments = std::make_shared<WorkerArguments>();
+  CLI::App* worker = program.add_subcommand(
+      "worker", "serve scan matching to main robots (Stateless and Stateful)");
+  worker
+      ->add_option("--endpoint", arguments->options.endpoint,
+                   "where to listen, e.g. tcp://*:5600 (port * : any free one)")
+      ->required();
+  worker->add_option("--threads", arguments->options.threads, "matching threads (default 1)")
+      ->check(CLI::Range(1, 256));
+  worker
+      ->add_option("--cache-mb", arguments->cache_mb,
+                   "map patches kept for main robots (default 32 MB)")
+      ->check(CLI::Range(16, 1 << 20));
+  worker
+      ->add_option("--max-message-mb", arguments->max_message_mb,
+                   "larger messages are refused (default 64 MB)")
+      ->check(CLI::Range(1, 2047));
+  worker->add_flag("--quiet", arguments->quiet, "log warnings and errors only");
+  worker->callback([arguments] {
+    transport::LogToStandardError(arguments->quiet ? spdlog::level::warn : spdlog::level::info);
+    arguments->options.cache_bytes = static_cast<std::size_t>(arguments->cache_mb) << 20;
+    arguments->options.limits.max_message_bytes =
+        static_cast<std::size_t>(arguments->max_message_mb) << 20;
+    signal(SIGPIPE, SIG_IGN);
+    transport::KeepFreedMemory();
+    stop_worker = false;
+    signal(SIGINT, StopWorker);
+    signal(SIGTERM, StopWorker);
+    transport::WorkerServer server(arguments->options);
+    std::printf("dgmap worker: listening on %s\n", server.endpoint().c_str());
+    std::fflush(stdout);
+    spdlog::info("worker: {} matching thread(s), patch cache {} MB", arguments->options.threads,
+                 arguments->cache_mb);
+    server.Serve(stop_worker);
+    spdlog::info("worker: stopped");
+  });
+}
+
+const CommandRegistration registration{"worker", Setup};
+
+}  // namespace
+}  // namespace dgmap::apps

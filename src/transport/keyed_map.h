@@ -1,0 +1,80 @@
+#pragma once
+// A particle map whose patches carry their wire names (PatchKey), so that a map can be sent as a
+// table of names plus only the patches the receiver lacks, and a processed map can be sent back
+// as the cells that changed.
+
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+#include "grid/occupancy_grid.h"
+#include "transport/messages.h"
+
+namespace dgmap::transport {
+
+// The cells where `patch` differs from `base` (nullptr: the empty patch).
+PatchContent DiffPatch(const grid::Patch* base, const grid::Patch& patch, const PatchKey& key,
+                       bool relative);
+
+// A new patch: a copy of `base` (nullptr: empty) with the content's cells written.
+std::shared_ptr<const grid::Patch> ApplyContent(const grid::Patch* base,
+                                                const PatchContent& content);
+
+class KeyedMap {
+ public:
+  struct Change {
+    PatchKey key;
+    std::shared_ptr<const grid::Patch> base;  // the patch before (nullptr: none)
+    std::shared_ptr<const grid::Patch> patch;
+  };
+
+  explicit KeyedMap(const grid::GridOptions& options = {}) : grid_(options) {}
+
+  // Matching reads the grid; ProcessParticle may write it, after which NameChanges must be called.
+  grid::OccupancyGrid& grid() { return grid_; }
+  const grid::OccupancyGrid& grid() const { return grid_; }
+
+  // Names every patch that changed since the last naming as written by (sequence, slot), and
+  // returns the changes in table order. A named patch is also referenced here, so the grid
+  // copies it before writing (copy-on-write): a changed patch always has a new address.
+  std::vector<Change> NameChanges(std::uint64_t sequence, std::uint32_t slot);
+
+  // Puts a patch with its name into the map (replacing what was at its position).
+  void Adopt(const PatchKey& key, std::shared_ptr<const grid::Patch> patch);
+
+  // Takes the patch at (px, py) out of the map (used when a cached map is turned into another).
+  void Remove(int px, int py);
+
+  // Grows the patch table to cover `bounds` now (the sender's table grew; one reallocation here
+  // instead of several while adopting).
+  void Reserve(const MapBounds& bounds);
+
+  // Every named patch, in table order.
+  std::vector<PatchKey> Table() const;
+  std::size_t patch_count() const { return entries_.size(); }
+  const std::shared_ptr<const grid::Patch>* Find(int px, int py) const;
+  const PatchKey* KeyAt(int px, int py) const;
+
+  template <typename Visit>
+  void ForEachPatch(Visit&& visit) const {
+    for (const Entry& entry : entries_) visit(entry.key, entry.patch);
+  }
+
+ private:
+  struct Entry {
+    std::int64_t position;  // (py, px) packed so that table order is increasing
+    PatchKey key;
+    std::shared_ptr<const grid::Patch> patch;
+  };
+  static std::int64_t Position(int px, int py) {
+    return (static_cast<std::int64_t>(py) << 32) +
+           (static_cast<std::int64_t>(px) + (std::int64_t{1} << 31));
+  }
+
+  grid::OccupancyGrid grid_;
+  std::vector<Entry> entries_;  // sorted by position
+};
+
+MapBounds BoundsOf(const grid::OccupancyGrid& grid);
+
+}  // namespace dgmap::transport

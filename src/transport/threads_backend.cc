@@ -1,0 +1,29 @@
+#include "transport/threads_backend.h"
+
+#include <cassert>
+
+namespace dgmap::transport {
+
+ThreadsBackend::ThreadsBackend(int threads) : team_(threads) {}
+
+void ThreadsBackend::Start(int particle_count, const matching::MatcherOptions& matcher,
+                           const grid::GridOptions& grid) {
+  matcher_ = matcher;
+  maps_.assign(static_cast<std::size_t>(particle_count), grid::OccupancyGrid(grid));
+}
+
+std::vector<matching::MatchResult> ThreadsBackend::ProcessParticles(
+    const filter::ScanStep& step, std::span<const filter::ParticleWork> work) {
+  assert(work.size() == maps_.size());
+  std::vector<matching::MatchResult> results(work.size());
+  team_.ForEach(work.size(), [&](std::size_t i) {
+    results[i] = filter::ProcessParticle(maps_[i], step, work[i], matcher_);
+  });
+  return results;
+}
+
+void ThreadsBackend::Resample(std::span<const int> parents) {
+  filter::ApplyParents(maps_, parents);
+}
+
+}  // namespace dgmap::transport

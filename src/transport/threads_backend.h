@@ -1,0 +1,37 @@
+#pragma once
+// The local-threads back end: the particle maps stay in this process and the per-particle work
+// is spread over a team of threads. Each slot's map is written by one thread only, and patches
+// shared between maps are copied before writing (copy-on-write), so no locks are needed and the
+// results are those of InProcessBackend bit for bit.
+
+#include <memory>
+#include <vector>
+
+#include "filter/matching_backend.h"
+#include "transport/thread_team.h"
+
+namespace dgmap::transport {
+
+class ThreadsBackend final : public filter::MatchingBackend {
+ public:
+  // threads <= 0: one per hardware thread.
+  explicit ThreadsBackend(int threads);
+
+  void Start(int particle_count, const matching::MatcherOptions& matcher,
+             const grid::GridOptions& grid) override;
+  std::vector<matching::MatchResult> ProcessParticles(
+      const filter::ScanStep& step, std::span<const filter::ParticleWork> work) override;
+  void Resample(std::span<const int> parents) override;
+  const grid::OccupancyGrid& Map(int slot) override {
+    return maps_[static_cast<std::size_t>(slot)];
+  }
+
+  int threads() const { return team_.size(); }
+
+ private:
+  ThreadTeam team_;
+  matching::MatcherOptions matcher_;
+  std::vector<grid::OccupancyGrid> maps_;
+};
+
+}  // namespace dgmap::transport
