@@ -5,6 +5,8 @@
 #include <cassert>
 #include <limits>
 
+#include "grid/patch_pool.h"
+
 namespace dgmap::grid {
 
 namespace {
@@ -92,9 +94,9 @@ Cell& OccupancyGrid::Mutable(CellIndex c) {
   EnsurePatchInTable(px, py);
   auto& patch = patches_[(py - origin_y_) * width_ + (px - origin_x_)];
   if (!patch) {
-    patch = std::make_shared<Patch>();
+    patch = NewPatch();
   } else if (patch.use_count() > 1) {
-    patch = std::make_shared<Patch>(*patch);  // copy-on-write: the shared original stays untouched
+    patch = NewPatch(*patch);  // copy-on-write: the shared original stays untouched
   } else {
     // Sole owner: pairs with the release in the other owner's reference drop, so its last reads of
     // this patch happen before our writes.

@@ -2,6 +2,10 @@
 
 #include <gtest/gtest.h>
 
+#include <thread>
+
+#include "grid/patch_pool.h"
+
 namespace dgmap::grid {
 namespace {
 
@@ -96,6 +100,31 @@ TEST(OccupancyGrid, GrowsInEveryDirectionKeepingContent) {
   EXPECT_GT(max.x, 5000);
   EXPECT_LE(min.y, -7000);
   EXPECT_GT(max.y, 7000);
+}
+
+TEST(PatchPool, NewPatchesAreEmptyOrCopiesAndBlocksAreReused) {
+  std::shared_ptr<Patch> first = NewPatch();
+  for (const Cell& cell : first->cells) ASSERT_EQ(cell.visits, 0);
+  first->at(3, 4).AddHit(0.5, 0.5);
+  std::shared_ptr<Patch> copy = NewPatch(*first);
+  EXPECT_EQ(copy->at(3, 4).hits, 1);
+  EXPECT_NE(copy.get(), first.get());
+  // A weak reference keeps only the control block: the patch's block is back in the pool at once
+  // and the next patch gets it, zeroed.
+  std::weak_ptr<Patch> weak = copy;
+  const Patch* freed = copy.get();
+  copy.reset();
+  EXPECT_TRUE(weak.expired());
+  std::shared_ptr<Patch> next = NewPatch();
+  EXPECT_EQ(next.get(), freed);
+  EXPECT_EQ(next->at(3, 4).hits, 0);
+}
+
+TEST(PatchPool, PatchesMayBeFreedOnAnotherThread) {
+  std::vector<std::shared_ptr<Patch>> patches;
+  for (int i = 0; i < 100; ++i) patches.push_back(NewPatch());
+  std::thread([&] { patches.clear(); }).join();  // into that thread's list, freed at its exit
+  EXPECT_EQ(NewPatch()->at(0, 0).visits, 0);
 }
 
 }  // namespace

@@ -4,6 +4,8 @@
 #include <cstring>
 #include <type_traits>
 
+#include "grid/patch_pool.h"
+
 namespace dgmap::transport {
 namespace {
 
@@ -35,7 +37,7 @@ PatchContent DiffPatch(const grid::Patch* base, const grid::Patch& patch, const 
 
 std::shared_ptr<const grid::Patch> ApplyContent(const grid::Patch* base,
                                                 const PatchContent& content) {
-  auto patch = base ? std::make_shared<grid::Patch>(*base) : std::make_shared<grid::Patch>();
+  auto patch = base ? grid::NewPatch(*base) : grid::NewPatch();
   for (const CellChange& change : content.cells) patch->cells[change.index] = change.cell;
   return patch;
 }

@@ -287,17 +287,22 @@ struct StatefulBackend::Impl {
   // --- the container ---------------------------------------------------------------------------
 
   // Registers the scans a worker registered and the container has not, through the same pure
-  // function, so the container's map is bit for bit the worker's.
+  // function, so the container's map is bit for bit the worker's. Patches are named as a worker
+  // names them: after the last step before each IndexMessage (and after the last registration),
+  // so that the names in a Particles message are the ones the worker holds.
   void Flush(std::size_t slot) {
     ContainerSlot& entry = container[slot];
-    for (const Registration& registration : entry.pending) {
+    for (std::size_t i = 0; i < entry.pending.size(); ++i) {
+      const Registration& registration = entry.pending[i];
       const filter::ScanStep step{registration.step, &registration.scan->scan,
                                   &registration.scan->prepared,
                                   /*match=*/false};
       filter::ParticleWork at;
       at.predicted = registration.pose;
       filter::ProcessParticle(entry.map.grid(), step, at, matcher);
-      entry.map.NameChanges(registration.step, registration.slot);
+      const bool synced = registration.step < indexed_after.size() && indexed_after[registration.step];
+      if (synced || i + 1 == entry.pending.size())
+        entry.map.NameChanges(registration.step, registration.slot);
     }
     if (!entry.pending.empty())
       accounting.Count("lazy_registrations", static_cast<double>(entry.pending.size()));
@@ -727,6 +732,10 @@ struct StatefulBackend::Impl {
     }
     IndexMessage index;
     index.next_step = next_step;
+    if (next_step > 0) {
+      if (indexed_after.size() < next_step) indexed_after.resize(next_step, 0);
+      indexed_after[next_step - 1] = 1;  // workers name their changes now (see Flush)
+    }
     if (!identity) index.parents.assign(parents.begin(), parents.end());
     index.owners = owners;
     sync_type = "IndexMessage";
@@ -900,6 +909,7 @@ struct StatefulBackend::Impl {
   std::uint64_t next_step = 0;  // the step the next SensorData is for
   std::uint64_t steps = 0;
   std::vector<std::vector<int>> created_by;  // per step and slot: incarnation that processed it
+  std::vector<char> indexed_after;            // per step: an IndexMessage followed it
   int next_incarnation = 0;
   std::uint64_t transfer_counter = 0;
   std::vector<int> joined_now;

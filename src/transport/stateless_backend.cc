@@ -10,6 +10,7 @@
 #include <thread>
 #include <unordered_set>
 
+#include "grid/patch_pool.h"
 #include "transport/accounting.h"
 #include "transport/keyed_map.h"
 #include "transport/sockets.h"
@@ -70,7 +71,7 @@ struct SlotMap {
       const PatchKey first = pending[order[i]].key;
       const std::shared_ptr<const grid::Patch>* base = map.Find(first.px, first.py);
       auto patch =
-          base && *base ? std::make_shared<grid::Patch>(**base) : std::make_shared<grid::Patch>();
+          base && *base ? grid::NewPatch(**base) : grid::NewPatch();
       PatchKey last = first;
       for (; i < order.size() && pending[order[i]].key.px == first.px &&
              pending[order[i]].key.py == first.py;

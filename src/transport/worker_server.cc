@@ -290,10 +290,8 @@ struct WorkerServer::Impl {
     output.result = {task.slot,
                      filter::ProcessParticle(map.grid(), step, task.work, session.matcher)};
     output.pose_step = StepBetween(task.work.predicted, output.result.result.pose);
-    // Its own new patches are found while its maps hold them; they are not worth a budget (the
-    // main robot only names them back to us in maps that still hold them).
-    for (KeyedMap::Change& change : map.NameChanges(task.step, task.slot))
-      cache.Insert(session.run, change.key, std::move(change.patch), /*keep=*/false);
+    // No naming here: the patches this scan changed are named at the next IndexMessage (see
+    // NameHeldMaps), so between two of them each patch is copied once, not once per scan.
     output.busy_seconds = SecondsSince(start);
     return output;
   }
@@ -586,6 +584,19 @@ struct WorkerServer::Impl {
     }
   }
 
+  // Names the patches the held maps changed since the last IndexMessage (s, slot, px, py), s the
+  // last step processed: the name of a patch's content after step s, which the main robot gives
+  // the same patches when it brings its container up to that step (StatefulBackend's Flush).
+  // Only the handshake that follows needs names: the main robot refers to them in Particles.
+  // Naming freezes the named patches (the names hold them), so that a scan writing one copies it;
+  // naming once per handshake instead of once per scan copies each patch once per interval.
+  void NameHeldMaps(Session& session) {
+    if (!session.finished_step) return;
+    for (auto& [slot, map] : session.maps)
+      for (KeyedMap::Change& change : map.NameChanges(*session.finished_step, slot))
+        cache.Insert(session.run, change.key, std::move(change.patch), /*keep=*/false);
+  }
+
   void ApplySync(const std::shared_ptr<Session>& pointer, const Body& body) {
     Session& session = *pointer;
     if (auto* index = std::get_if<IndexMessage>(&body)) {
@@ -595,6 +606,7 @@ struct WorkerServer::Impl {
                                           std::to_string(session.particle_count) + " particles");
         return;
       }
+      NameHeldMaps(session);
       std::unordered_map<std::uint32_t, KeyedMap> held;
       ResampleMessage resample{index->next_step, session.member, session.epoch, {}};
       for (std::uint32_t slot = 0; slot < session.particle_count; ++slot) {
