@@ -85,6 +85,9 @@ struct WorkPackage {
   geometry::LaserScan scan;
   std::vector<filter::ParticleWork> work;  // one per slot
   PatchBundle patches;  // maps[i]: the table of slots[i]; contents: what the worker lacks
+  // Empty, or one per slot: 0, maps[i] is the map; s + 1, the map is the one the worker made for
+  // slots[i] at step s (maps[i] is then empty), so that it need not be named again.
+  std::vector<std::uint64_t> bases;
 };
 
 // A pose as steps of its coordinates' bits from another pose (see WorkReply.pose_step).
@@ -161,6 +164,7 @@ struct MissingPatches {
   std::uint32_t member = 0;
   std::uint32_t epoch = 0;
   std::vector<PatchKey> patches;
+  std::vector<std::uint32_t> need_table;  // Stateless: slots whose base map the worker lacks
 };
 
 struct Ping {

@@ -345,6 +345,31 @@ TEST(Garbage, WorkerRejectsGarbageAndTruncatedFramesAndKeepsServing) {
   EXPECT_TRUE(workers[0].Alive());
 }
 
+// A WorkPackage that names its map only by a base the worker does not have (it was restarted, or
+// never matched that particle) is answered with MissingPatches naming the slot, not matched on an
+// empty map; the Stateless main robot then sends the whole table (tested by the suites above).
+TEST(StatelessWorker, AsksForTheTableOfABaseMapItDoesNotHave) {
+  std::vector<WorkerProcess> workers = test::SpawnWorkers(1);
+  zmq::context_t context;
+  zmq::socket_t dealer = OpenSocket(context, zmq::socket_type::dealer, {});
+  dealer.connect(workers[0].endpoint());
+  const auto frames = dgmap::testing::RoomTour(2);
+  WorkPackage package;
+  package.step = 4;
+  package.slots = {7};
+  package.work.resize(1);
+  package.scan = frames.front().scan;
+  package.patches.maps.push_back({});
+  package.bases = {4};  // "the map you made for slot 7 at step 3"
+  SendFrame(dealer, Encode({kProtocolVersion, 78, 1, package}));
+  auto parts = ReceiveParts(dealer, std::chrono::milliseconds(3000));
+  ASSERT_TRUE(parts && parts->size() == 1);
+  auto envelope = Decode(parts->front().data(), parts->front().size(), {}, 78, "test");
+  ASSERT_TRUE(envelope);
+  ASSERT_TRUE(std::holds_alternative<MissingPatches>(envelope->body));
+  EXPECT_EQ(std::get<MissingPatches>(envelope->body).need_table, std::vector<std::uint32_t>{7});
+}
+
 // A "worker" that answers every request with garbage: the requester must reject it, time out and
 // give the particle to the real worker.
 TEST(Garbage, StatelessMainRejectsGarbageReplies) {

@@ -7,6 +7,7 @@
 #include <condition_variable>
 #include <deque>
 #include <mutex>
+#include <optional>
 #include <thread>
 #include <unordered_set>
 
@@ -42,6 +43,10 @@ struct SlotMap {
   // patch of it, and the next WorkPackage to it needs no belief look-ups at all.
   int holder = -1;
   std::uint64_t holder_incarnation = 0;
+  // The step at which the holder made this very map (its last WorkReply for this slot): the next
+  // WorkPackage to it then names no patch at all, only that base. Not valid for a slot that
+  // resampling gave another particle's map (the worker's last map of the slot is the old one).
+  std::optional<std::uint64_t> holder_made_at;
 
   explicit SlotMap(const grid::GridOptions& options) : map(options) {}
 
@@ -202,6 +207,8 @@ struct StatelessBackend::Impl {
   void Resample(std::span<const int> parents) {
     filter::ApplyParents(maps, parents);
     filter::ApplyParents(last_processor, parents);
+    for (std::size_t slot = 0; slot < parents.size(); ++slot)
+      if (parents[slot] != static_cast<int>(slot)) maps[slot].holder_made_at.reset();
   }
 
   // --- the queue -------------------------------------------------------------------------------
@@ -286,6 +293,7 @@ struct StatelessBackend::Impl {
         slot_map.map.grid(), *step, work[static_cast<std::size_t>(slot)], matcher);
     slot_map.map.NameChanges(step->sequence, static_cast<std::uint32_t>(slot));
     slot_map.holder = -1;  // no worker has the new patches
+    slot_map.holder_made_at.reset();
     accounting.Matched(Accounting::kLocal, 1, SecondsSince(start));
     return result;
   }
@@ -486,6 +494,8 @@ struct StatelessBackend::Impl {
           requester.believed.erase(key);
           force.insert(key);
         }
+        // (A base map it lacks, too: the resend names every patch.)
+        if (!missing->need_table.empty()) accounting.Count("base_maps_refused");
         for (int slot : request->slots) maps[static_cast<std::size_t>(slot)].holder = -1;
         if (++request->attempts > 3) return false;
         return SendPackage(requester, *request, force);
@@ -518,9 +528,16 @@ struct StatelessBackend::Impl {
       SlotMap& slot_map = maps[static_cast<std::size_t>(slot)];
       package.slots.push_back(static_cast<std::uint32_t>(slot));
       package.work.push_back(work[static_cast<std::size_t>(slot)]);
-      package.patches.maps.push_back(slot_map.Table());
       const bool holds_all = also_send.empty() && slot_map.holder == requester.index &&
                              slot_map.holder_incarnation == requester.incarnation;
+      if (holds_all && slot_map.holder_made_at) {
+        // The worker made this map: name it by its step instead of by its patches.
+        package.patches.maps.emplace_back();
+        package.bases.push_back(*slot_map.holder_made_at + 1);
+        continue;
+      }
+      package.patches.maps.push_back(slot_map.Table());
+      package.bases.push_back(0);
       if (holds_all) continue;
       std::vector<PatchKey> lacking;
       for (const PatchKey& key : package.patches.maps.back())
@@ -579,6 +596,7 @@ struct StatelessBackend::Impl {
       if (reply.bounds) slot_map.map.Reserve(*reply.bounds);
       slot_map.holder = requester.index;
       slot_map.holder_incarnation = requester.incarnation;
+      slot_map.holder_made_at = reply.step;
     }
     for (const PatchContent& content : reply.changed) {
       SlotMap& slot_map = maps[content.key.slot];

@@ -487,6 +487,7 @@ wire::WorkPackage ToProto(const WorkPackage& message) {
     for (const filter::ParticleWork& work : message.work)
       proto.mutable_noise()->Add(work.noise.begin(), work.noise.end());
   proto.set_patches(CompressBundle(message.patches));
+  proto.mutable_base()->Add(message.bases.begin(), message.bases.end());
   return proto;
 }
 
@@ -521,6 +522,19 @@ WorkPackage FromProto(const wire::WorkPackage& proto, const DecodeLimits& limits
   if (message.patches.maps.size() != n)
     Fail("work_package.patches: " + std::to_string(message.patches.maps.size()) +
          " patch tables for " + std::to_string(n) + " particles");
+  if (proto.base_size() != 0) {
+    CheckCount(proto.base(), n, "work_package.base");
+    message.bases.assign(proto.base().begin(), proto.base().end());
+    for (std::size_t i = 0; i < n; ++i) {
+      if (message.bases[i] == 0) continue;
+      if (message.bases[i] > message.step)
+        Fail("work_package.base: a map from step " + std::to_string(message.bases[i] - 1) +
+             " for step " + std::to_string(message.step));
+      if (!message.patches.maps[i].empty())
+        Fail("work_package: slot " + std::to_string(message.slots[i]) +
+             " has both a base map and a patch table");
+    }
+  }
   return message;
 }
 
@@ -770,6 +784,7 @@ wire::MissingPatches ToProto(const MissingPatches& message) {
   proto.set_member(message.member);
   proto.set_epoch(message.epoch);
   *proto.mutable_patches() = ToProto(message.patches);
+  proto.mutable_need_table()->Add(message.need_table.begin(), message.need_table.end());
   return proto;
 }
 
@@ -779,6 +794,8 @@ MissingPatches FromProto(const wire::MissingPatches& proto, const DecodeLimits& 
   message.member = proto.member();
   message.epoch = proto.epoch();
   message.patches = FromProto(proto.patches(), limits);
+  CheckAtMost(proto.need_table(), 1024, "missing_patches.need_table");
+  message.need_table.assign(proto.need_table().begin(), proto.need_table().end());
   return message;
 }
 

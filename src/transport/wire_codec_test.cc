@@ -151,7 +151,7 @@ TEST(WireCodec, EveryMessageRoundTrips) {
   ExpectSameBundle(RoundTrip(particles).patches, particles.patches);
   EXPECT_EQ(RoundTrip(GoOn{11}).next_step, 11u);
   EXPECT_EQ(RoundTrip(ParticlesAck{3, 1, 2}).transfer, 3u);
-  EXPECT_EQ(RoundTrip(MissingPatches{3, 1, 2, {{1, 2, 3, 4}}}).patches,
+  EXPECT_EQ(RoundTrip(MissingPatches{3, 1, 2, {{1, 2, 3, 4}}, {}}).patches,
             (std::vector<PatchKey>{{1, 2, 3, 4}}));
   EXPECT_EQ(RoundTrip(Ping{5}).nonce, 5u);
   Pong pong;
@@ -218,6 +218,30 @@ TEST(WireCodec, RejectsInconsistentFields) {
     e.mutable_work_package()->add_predicted(0);
     e.mutable_work_package()->add_predicted(0);
     expect_rejected(e, "the same particle twice");
+    e = ToProto(Envelope{kProtocolVersion, 5, 1, package});
+    e.mutable_work_package()->add_base(1);
+    e.mutable_work_package()->add_base(1);
+    expect_rejected(e, "two bases for one particle");
+    e = ToProto(Envelope{kProtocolVersion, 5, 1, package});
+    e.mutable_work_package()->set_step(3);
+    e.mutable_work_package()->add_base(5);
+    expect_rejected(e, "a base map from a later step");
+  }
+  {
+    // A base map and a table for the same particle.
+    WorkPackage package;
+    package.step = 3;
+    package.slots = {0};
+    package.work.resize(1);
+    package.patches.maps.push_back({{2, 0, 0, 0}});
+    package.bases = {3};
+    const std::string bytes = Encode(Envelope{kProtocolVersion, 5, 1, package});
+    EXPECT_THROW(DecodeOrThrow(bytes.data(), bytes.size(), {}), DecodeError);
+    // Without the table it is a base map from step 2.
+    package.patches.maps = {{}};
+    const std::string good = Encode(Envelope{kProtocolVersion, 5, 1, package});
+    const WorkPackage decoded = std::get<WorkPackage>(DecodeOrThrow(good.data(), good.size(), {}).body);
+    EXPECT_EQ(decoded.bases, std::vector<std::uint64_t>{3});
   }
   {
     PatchBundle bundle;

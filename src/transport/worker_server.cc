@@ -208,6 +208,7 @@ struct WorkerServer::Impl {
     const auto start = Clock::now();
     WorkPackage& package = task.package;
     std::vector<PatchKey> missing;
+    std::vector<std::uint32_t> need_table;
     const ContentIndex contents = IndexContents(package.patches.contents);
     std::vector<KeyedMap> maps;
     maps.reserve(package.slots.size());
@@ -216,7 +217,7 @@ struct WorkerServer::Impl {
       // the patches that changed since are looked up (a cache, not state: it may be anything).
       // Taken out, not copied: a copy would hold every patch twice and force a copy of each one
       // written.
-      std::optional<KeyedMap> last;
+      std::optional<LastMap> last;
       {
         std::lock_guard lock(last_maps_mutex);
         if (auto it = last_maps.find({task.run, package.slots[i]}); it != last_maps.end()) {
@@ -224,20 +225,32 @@ struct WorkerServer::Impl {
           last_maps.erase(it);
         }
       }
+      const std::uint64_t base = package.bases.empty() ? 0 : package.bases[i];
+      if (base != 0) {
+        // "The map you made for this slot at step base - 1": used as it is, if it is that one.
+        if (last && last->made_at == base - 1) {
+          maps.push_back(std::move(last->map));
+        } else {
+          need_table.push_back(package.slots[i]);
+          maps.emplace_back(package.grid);
+        }
+        continue;
+      }
       maps.push_back(AssembleMap(package.grid, package.patches.maps[i], contents, cache, task.run,
-                                 missing, std::move(last)));
+                                 missing,
+                                 last ? std::optional<KeyedMap>(std::move(last->map)) : std::nullopt));
     }
     Envelope reply;
     reply.run_id = task.run;
     reply.sequence = ++stateless_sequence;
-    if (!missing.empty()) {
-      // Keep what was assembled as the start of the retry.
+    if (!missing.empty() || !need_table.empty()) {
+      // Keep what was assembled as the start of the retry (not as a base: it is not a result).
       {
         std::lock_guard lock(last_maps_mutex);
         for (std::size_t i = 0; i < package.slots.size(); ++i)
-          last_maps.insert_or_assign({task.run, package.slots[i]}, std::move(maps[i]));
+          last_maps.insert_or_assign({task.run, package.slots[i]}, LastMap{std::move(maps[i])});
       }
-      reply.body = MissingPatches{task.request, 0, 0, std::move(missing)};
+      reply.body = MissingPatches{task.request, 0, 0, std::move(missing), std::move(need_table)};
       return StatelessOutput{task.identity, Encode(reply)};
     }
     const matching::PreparedScan prepared = matching::PrepareScan(package.scan, package.matcher);
@@ -265,7 +278,8 @@ struct WorkerServer::Impl {
     {
       std::lock_guard lock(last_maps_mutex);
       for (std::size_t i = 0; i < package.slots.size(); ++i)
-        last_maps.insert_or_assign({task.run, package.slots[i]}, std::move(maps[i]));
+        last_maps.insert_or_assign({task.run, package.slots[i]},
+                                   LastMap{std::move(maps[i]), package.step});
     }
     reply.body = std::move(work_reply);
     return StatelessOutput{task.identity, Encode(reply)};
@@ -644,7 +658,7 @@ struct WorkerServer::Impl {
     }
     if (!missing.empty()) {
       Push(session,
-           MissingPatches{particles.transfer, session.member, session.epoch, std::move(missing)});
+           MissingPatches{particles.transfer, session.member, session.epoch, std::move(missing), {}});
       return;
     }
     for (auto& [slot, map] : built) {
@@ -811,7 +825,14 @@ struct WorkerServer::Impl {
 
   // Stateless: each (run, slot)'s last map, the likely start of its next WorkPackage.
   std::mutex last_maps_mutex;
-  std::map<std::pair<std::uint64_t, std::uint32_t>, KeyedMap> last_maps;
+  // A Stateless slot's last map here: the one made at step `made_at` (the result of a WorkReply),
+  // or an assembled map that was never processed (kNotMade).
+  struct LastMap {
+    static constexpr std::uint64_t kNotMade = ~std::uint64_t{0};
+    KeyedMap map;
+    std::uint64_t made_at = kNotMade;
+  };
+  std::map<std::pair<std::uint64_t, std::uint32_t>, LastMap> last_maps;
 };
 
 void LogToStandardError(spdlog::level::level_enum level) {
