@@ -41,8 +41,9 @@ void Setup(CLI::App& program) {
       ->check(CLI::Range(1, 256));
   worker
       ->add_option("--cache-mb", arguments->cache_mb,
-                   "map patches kept for main robots (default 32 MB)")
-      ->check(CLI::Range(16, 1 << 20));
+                   "map patches kept for main robots beyond those its maps hold (default 32 MB; "
+                   "0: none, every patch a main robot believes here may have to be sent again)")
+      ->check(CLI::Range(0, 1 << 20));
   worker
       ->add_option("--max-message-mb", arguments->max_message_mb,
                    "larger messages are refused (default 64 MB)")

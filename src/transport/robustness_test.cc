@@ -345,6 +345,22 @@ TEST(Garbage, WorkerRejectsGarbageAndTruncatedFramesAndKeepsServing) {
   EXPECT_TRUE(workers[0].Alive());
 }
 
+// Workers whose patch cache holds nothing: every Particles transfer after resampling finds less
+// than the main robot believes it holds. The transfer must still complete (the maps built so far
+// keep their patches while the rest is asked for) and give the classical result.
+TEST(StatefulWorker, TransfersCompleteWithAnEmptyPatchCache) {
+  std::vector<WorkerProcess> workers;
+  for (int i = 0; i < 2; ++i) workers.push_back(test::SpawnWorker({"--quiet", "--cache-mb", "0"}));
+  StatefulOptions options = FastStateful(test::Endpoints(workers));
+  options.split = "11,19";  // uneven, so that resampling moves particles between the workers
+  StatefulBackend backend(options);
+  test::ExpectSameRun(IntelClassical(), test::Run(backend, IntelPrefix(), IntelOptions()));
+  const nlohmann::json accounting = backend.AccountingJson();
+  EXPECT_GT(Counter(accounting, "particles_transferred"), 0.0) << accounting.dump(1);
+  EXPECT_GT(Counter(accounting, "missing_patch_rounds"), 0.0) << accounting.dump(1);
+  EXPECT_EQ(Counter(accounting, "worker_deaths"), 0.0) << accounting.dump(1);
+}
+
 // A WorkPackage that names its map only by a base the worker does not have (it was restarted, or
 // never matched that particle) is answered with MissingPatches naming the slot, not matched on an
 // empty map; the Stateless main robot then sends the whole table (tested by the suites above).

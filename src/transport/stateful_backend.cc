@@ -760,7 +760,8 @@ struct StatefulBackend::Impl {
   // Builds the Particles message for `slots` (contents for what the member is believed to lack,
   // and for `force`).
   std::string MakeParticles(Member& member, const std::vector<std::uint32_t>& slots,
-                            std::uint64_t transfer, const KeySet& force, std::size_t& patches) {
+                            std::uint64_t transfer, const KeySet& force, std::size_t& patches,
+                            bool everything = false) {
     Particles particles;
     particles.next_step = next_step;
     particles.transfer = transfer;
@@ -771,7 +772,8 @@ struct StatefulBackend::Impl {
       const KeyedMap& map = container[slot].map;
       particles.patches.maps.push_back(map.Table());
       map.ForEachPatch([&](const PatchKey& key, const std::shared_ptr<const grid::Patch>& patch) {
-        if ((!Believed(member, key) || force.contains(key)) && included.insert(key).second)
+        if ((everything || !Believed(member, key) || force.contains(key)) &&
+            included.insert(key).second)
           particles.patches.contents.push_back(DiffPatch(nullptr, *patch, key, false));
       });
     }
@@ -789,6 +791,7 @@ struct StatefulBackend::Impl {
       std::uint64_t transfer = 0;
       std::string particles_bytes;
       bool resent = false;
+      int missing_rounds = 0;
     };
     std::unique_lock lock(mutex);
     std::vector<Progress> progress(members.size());
@@ -853,7 +856,12 @@ struct StatefulBackend::Impl {
           for (const PatchKey& key : missing->patches) member.sent.erase(key);
           std::size_t patches = 0;
           p.transfer = ++transfer_counter;
-          p.particles_bytes = MakeParticles(member, p.slots, p.transfer, force, patches);
+          // A worker whose cache cannot hold what it was believed to hold may keep missing
+          // something: after a few rounds every patch goes along.
+          const bool everything = ++p.missing_rounds >= 3;
+          if (everything) accounting.Count("full_particle_transfers");
+          p.particles_bytes =
+              MakeParticles(member, p.slots, p.transfer, force, patches, everything);
           SendControlBytes(member, "Particles", p.particles_bytes);
           accounting.Count("patches_transferred", static_cast<double>(patches));
         }

@@ -102,6 +102,8 @@ struct Session {
   Phase phase = Phase::kAwaitSync;
   std::uint64_t step = 0;
   std::unordered_map<std::uint32_t, KeyedMap> maps;  // the slots held
+  // Maps of an unfinished Particles transfer (they keep its patches findable, see ApplyParticles).
+  std::unordered_map<std::uint32_t, KeyedMap> partial;
   std::vector<std::uint32_t> awaiting;               // slots the last IndexMessage left missing
   std::optional<ResampleMessage> last_resample;
   std::optional<std::uint64_t> last_ack_transfer;
@@ -634,6 +636,7 @@ struct WorkerServer::Impl {
       }
       session.maps = std::move(held);
       session.awaiting = resample.missing;
+      session.partial.clear();
       session.phase =
           resample.missing.empty() ? Session::Phase::kAwaitSensor : Session::Phase::kAwaitParticles;
       session.last_resample = resample;
@@ -657,10 +660,15 @@ struct WorkerServer::Impl {
                                       session.run, missing));
     }
     if (!missing.empty()) {
+      // The maps built so far stay here until the transfer completes: they hold the patches
+      // found, which the cache alone might evict while we wait for the rest (a livelock when one
+      // transfer is larger than the cache).
+      for (auto& [slot, map] : built) session.partial.insert_or_assign(slot, std::move(map));
       Push(session,
            MissingPatches{particles.transfer, session.member, session.epoch, std::move(missing), {}});
       return;
     }
+    session.partial.clear();
     for (auto& [slot, map] : built) {
       session.maps.insert_or_assign(slot, std::move(map));
       session.awaiting.erase(std::find(session.awaiting.begin(), session.awaiting.end(), slot));
