@@ -52,7 +52,8 @@ OccupancyGrid::OccupancyGrid(const GridOptions& options)
 }
 
 void OccupancyGrid::EnsurePatchInTable(int px, int py) {
-  if (px >= origin_x_ && px < origin_x_ + width_ && py >= origin_y_ && py < origin_y_ + height_) return;
+  if (px >= origin_x_ && px < origin_x_ + width_ && py >= origin_y_ && py < origin_y_ + height_)
+    return;
   if (width_ == 0) {
     // The first patch: start a table of 8 × 8 patches (12.8 m at 5 cm) around it.
     origin_x_ = px - 4;
@@ -106,8 +107,8 @@ Cell& OccupancyGrid::Mutable(CellIndex c) {
 }
 
 int OccupancyGrid::allocated_patches() const {
-  return static_cast<int>(std::count_if(patches_.begin(), patches_.end(),
-                                        [](const auto& p) { return p != nullptr; }));
+  return static_cast<int>(
+      std::count_if(patches_.begin(), patches_.end(), [](const auto& p) { return p != nullptr; }));
 }
 
 int OccupancyGrid::unshared_patches() const {
@@ -118,14 +119,16 @@ int OccupancyGrid::unshared_patches() const {
 const std::shared_ptr<const Patch> OccupancyGrid::SharedPatch(int px, int py) const {
   const unsigned column = static_cast<unsigned>(px - origin_x_);
   const unsigned row = static_cast<unsigned>(py - origin_y_);
-  if (column >= static_cast<unsigned>(width_) || row >= static_cast<unsigned>(height_)) return nullptr;
+  if (column >= static_cast<unsigned>(width_) || row >= static_cast<unsigned>(height_))
+    return nullptr;
   return patches_[row * width_ + column];
 }
 
 void OccupancyGrid::AdoptPatch(int px, int py, std::shared_ptr<const Patch> patch) {
   EnsurePatchInTable(px, py);
   // The adopted patch is shared from now on, so it is never written in place (see Mutable).
-  patches_[(py - origin_y_) * width_ + (px - origin_x_)] = std::const_pointer_cast<Patch>(std::move(patch));
+  patches_[(py - origin_y_) * width_ + (px - origin_x_)] =
+      std::const_pointer_cast<Patch>(std::move(patch));
 }
 
 void OccupancyGrid::KnownBounds(CellIndex& min, CellIndex& max) const {

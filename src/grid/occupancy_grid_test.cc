@@ -9,7 +9,9 @@
 namespace dgmap::grid {
 namespace {
 
-GridOptions SmallGrid() { return {.delta = 0.05, .xmin = -1.0, .ymin = -1.0, .xmax = 1.0, .ymax = 1.0}; }
+GridOptions SmallGrid() {
+  return {.delta = 0.05, .xmin = -1.0, .ymin = -1.0, .xmax = 1.0, .ymax = 1.0};
+}
 
 TEST(Cell, ValueAndThresholds) {
   Cell cell;
@@ -32,8 +34,10 @@ TEST(Cell, ValueAndThresholds) {
 TEST(Cell, SaturationKeepsTheRatio) {
   Cell cell;
   for (int i = 0; i < 70000; ++i) {
-    if (i % 4 == 0) cell.AddHit(0.5, 0.5);
-    else cell.AddMiss();
+    if (i % 4 == 0)
+      cell.AddHit(0.5, 0.5);
+    else
+      cell.AddMiss();
   }
   EXPECT_NEAR(cell.value(), 0.25, 0.01);
 }

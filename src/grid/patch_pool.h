@@ -42,8 +42,8 @@ class PatchBlocks {
   }
 
  private:
-  static void* New() { return ::operator new(sizeof(Patch), std::align_val_t{alignof(Patch)}); }
-  static void Delete(void* block) { ::operator delete(block, std::align_val_t{alignof(Patch)}); }
+  static void* New() { return ::operator new (sizeof(Patch), std::align_val_t{alignof(Patch)}); }
+  static void Delete(void* block) { ::operator delete (block, std::align_val_t{alignof(Patch)}); }
   static PatchBlocks& ForThisThread() {
     thread_local PatchBlocks list;
     return list;

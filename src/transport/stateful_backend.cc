@@ -300,7 +300,8 @@ struct StatefulBackend::Impl {
       filter::ParticleWork at;
       at.predicted = registration.pose;
       filter::ProcessParticle(entry.map.grid(), step, at, matcher);
-      const bool synced = registration.step < indexed_after.size() && indexed_after[registration.step];
+      const bool synced =
+          registration.step < indexed_after.size() && indexed_after[registration.step];
       if (synced || i + 1 == entry.pending.size())
         entry.map.NameChanges(registration.step, registration.slot);
     }
@@ -917,7 +918,7 @@ struct StatefulBackend::Impl {
   std::uint64_t next_step = 0;  // the step the next SensorData is for
   std::uint64_t steps = 0;
   std::vector<std::vector<int>> created_by;  // per step and slot: incarnation that processed it
-  std::vector<char> indexed_after;            // per step: an IndexMessage followed it
+  std::vector<char> indexed_after;           // per step: an IndexMessage followed it
   int next_incarnation = 0;
   std::uint64_t transfer_counter = 0;
   std::vector<int> joined_now;

@@ -75,8 +75,7 @@ struct SlotMap {
     for (std::size_t i = 0; i < order.size();) {
       const PatchKey first = pending[order[i]].key;
       const std::shared_ptr<const grid::Patch>* base = map.Find(first.px, first.py);
-      auto patch =
-          base && *base ? grid::NewPatch(**base) : grid::NewPatch();
+      auto patch = base && *base ? grid::NewPatch(**base) : grid::NewPatch();
       PatchKey last = first;
       for (; i < order.size() && pending[order[i]].key.px == first.px &&
              pending[order[i]].key.py == first.py;

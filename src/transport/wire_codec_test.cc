@@ -240,7 +240,8 @@ TEST(WireCodec, RejectsInconsistentFields) {
     // Without the table it is a base map from step 2.
     package.patches.maps = {{}};
     const std::string good = Encode(Envelope{kProtocolVersion, 5, 1, package});
-    const WorkPackage decoded = std::get<WorkPackage>(DecodeOrThrow(good.data(), good.size(), {}).body);
+    const WorkPackage decoded =
+        std::get<WorkPackage>(DecodeOrThrow(good.data(), good.size(), {}).body);
     EXPECT_EQ(decoded.bases, std::vector<std::uint64_t>{3});
   }
   {

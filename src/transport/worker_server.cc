@@ -104,7 +104,7 @@ struct Session {
   std::unordered_map<std::uint32_t, KeyedMap> maps;  // the slots held
   // Maps of an unfinished Particles transfer (they keep its patches findable, see ApplyParticles).
   std::unordered_map<std::uint32_t, KeyedMap> partial;
-  std::vector<std::uint32_t> awaiting;               // slots the last IndexMessage left missing
+  std::vector<std::uint32_t> awaiting;  // slots the last IndexMessage left missing
   std::optional<ResampleMessage> last_resample;
   std::optional<std::uint64_t> last_ack_transfer;
   std::map<std::uint64_t, Envelope> early;  // sync and sensor messages for later steps
@@ -238,9 +238,9 @@ struct WorkerServer::Impl {
         }
         continue;
       }
-      maps.push_back(AssembleMap(package.grid, package.patches.maps[i], contents, cache, task.run,
-                                 missing,
-                                 last ? std::optional<KeyedMap>(std::move(last->map)) : std::nullopt));
+      maps.push_back(
+          AssembleMap(package.grid, package.patches.maps[i], contents, cache, task.run, missing,
+                      last ? std::optional<KeyedMap>(std::move(last->map)) : std::nullopt));
     }
     Envelope reply;
     reply.run_id = task.run;
@@ -664,8 +664,8 @@ struct WorkerServer::Impl {
       // found, which the cache alone might evict while we wait for the rest (a livelock when one
       // transfer is larger than the cache).
       for (auto& [slot, map] : built) session.partial.insert_or_assign(slot, std::move(map));
-      Push(session,
-           MissingPatches{particles.transfer, session.member, session.epoch, std::move(missing), {}});
+      Push(session, MissingPatches{
+                        particles.transfer, session.member, session.epoch, std::move(missing), {}});
       return;
     }
     session.partial.clear();
