@@ -11,6 +11,8 @@ target_link_libraries(dgmap PRIVATE dgmap_run dgmap_app_libraries CLI11::CLI11 d
 # target_link_libraries(dgmap_app_libraries INTERFACE <target>).
 set_target_properties(dgmap PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
 dgmap_test(run_test SOURCES run_pipeline_test.cc LIBS dgmap_run)
+dgmap_test(run_command_test SOURCES run_command_test.cc)
+add_dependencies(run_command_test dgmap)
 
 # The simulator issue's acceptance (office, N = 30), through the program: simulate, run, eval.
 dgmap_test(office_accuracy_test SOURCES office_accuracy_test.cc LIBS dgmap_report dgmap_eval)

@@ -10,6 +10,7 @@
 #include <filesystem>
 #include <fstream>
 #include <memory>
+#include <numbers>
 #include <optional>
 
 #include "apps/command.h"
@@ -33,6 +34,7 @@ struct RunArguments {
   std::optional<int> local_workers;
   std::optional<int> spawn_workers;
   std::string split;
+  std::optional<double> carmen_fov_degrees;
   io::LogReadOptions read;
   bool quiet = false;
 };
@@ -60,12 +62,17 @@ void Setup(CLI::App& program) {
   run->add_option("--base-frame", arguments->read.bag.base_frame, "bag: robot frame");
   run->add_option("--odom-frame", arguments->read.bag.odom_frame, "bag: odometry frame");
   run->add_option("--carmen-range-max", arguments->read.carmen.range_max, "CARMEN FLASER max range (m)");
+  run->add_option("--carmen-fov", arguments->carmen_fov_degrees,
+                  "CARMEN FLASER field of view in degrees (default 180; a PARAM line wins)")
+      ->check(CLI::Range(1.0, 360.0));
   run->add_flag("--quiet", arguments->quiet, "no progress output");
   run->callback([arguments] {
     RunRequest request;
     request.log = arguments->log;
     request.out = arguments->out;
     request.read = arguments->read;
+    if (arguments->carmen_fov_degrees)
+      request.read.carmen.fov = *arguments->carmen_fov_degrees * std::numbers::pi / 180.0;
     request.relations = arguments->relations;
     request.max_scans = arguments->max_scans;
     request.spawn_workers = arguments->spawn_workers.value_or(0);

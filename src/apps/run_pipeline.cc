@@ -86,6 +86,7 @@ RunSummary RunSlam(const RunRequest& request) {
   RunSummary summary;
   summary.scans_read = log.frames.size();
   std::vector<double> step_ms;
+  std::vector<double> processed_stamps;  // of the scans that updated the filter
   std::uint64_t resamplings = 0, evaluations = 0;
   double slam_seconds = 0.0;
   Progress progress(request.progress, log.frames.size());
@@ -102,6 +103,7 @@ RunSummary RunSlam(const RunRequest& request) {
       slam_seconds += seconds;
       if (outcome.processed) {
         step_ms.push_back(1000.0 * seconds);
+        processed_stamps.push_back(log.frames[i].scan.stamp);
         resamplings += outcome.resampled ? 1 : 0;
         evaluations += static_cast<std::uint64_t>(outcome.score_evaluations);
       }
@@ -142,6 +144,7 @@ RunSummary RunSlam(const RunRequest& request) {
                    {"total_seconds", Seconds(write_done - start)},
                    {"ms_per_processed_scan", step_ms.empty() ? 0.0 : 1000.0 * slam_seconds / static_cast<double>(step_ms.size())}};
   stats["processed_scan_ms"] = step_ms;
+  stats["processed_scan_stamps"] = processed_stamps;
   stats["peak_memory_mb"] = PeakMemoryMegabytes();
   stats["peak_memory_mb_after_slam"] = peak_memory_slam;
   stats["parameters"] = config::ToJson(request.parameters);

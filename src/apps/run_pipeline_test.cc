@@ -8,6 +8,7 @@
 #include <iterator>
 #include <nlohmann/json.hpp>
 
+#include "config/parameters.h"
 #include "testing/paths.h"
 
 namespace dgmap::apps {
@@ -35,29 +36,62 @@ RunRequest Request(const std::string& dataset, const std::string& log_file, cons
   return request;
 }
 
-// Bounds measured on this code (docs/ACCURACY.md: intel 0.058 m, aces 0.057 m at N = 30, seed 1),
-// with margin; the published GMapping figure for Intel is 0.070 m.
-TEST(RunSlam, IntelBagAtDefaults) {
+double MeanTranslationError(const nlohmann::json& stats) {
+  return stats["evaluation"]["trans_abs"]["mean"].get<double>();
+}
+double MeanRotationError(const nlohmann::json& stats) {
+  return stats["evaluation"]["rot_abs_deg"]["mean"].get<double>();
+}
+
+// Bounds measured on this code (docs/ACCURACY.md; at N = 30, seed 1: intel 0.058 m at defaults and
+// 0.029 m / 0.41° with matched poses between updates, aces 0.056 m at defaults and 0.052 m with
+// interpolated ones), with margin; the published GMapping figure for Intel is 0.070 m.
+TEST(RunSlam, IntelBagAtDefaultsAndWithMatchedPosesBetweenUpdates) {
   const RunRequest request = Request("intel", "intel.orig.bag", "intel");
   const RunSummary summary = RunSlam(request);
   EXPECT_EQ(summary.scans_read, 13631u);
   EXPECT_GT(summary.scans_processed, 1000u);
   const nlohmann::json stats = ReadStats(request.out);
   EXPECT_EQ(stats["evaluation"]["used"], 2984);
-  EXPECT_LT(stats["evaluation"]["trans_abs"]["mean"].get<double>(), 0.07);
-  EXPECT_LT(stats["evaluation"]["rot_abs_deg"]["mean"].get<double>(), 3.0);
+  EXPECT_LT(MeanTranslationError(stats), 0.07);
+  EXPECT_LT(MeanRotationError(stats), 3.0);
   for (const char* file : {"map.pgm", "map.yaml", "map.png", "trajectory.tum", "corrected.clf", "stats.json"})
     EXPECT_TRUE(std::filesystem::exists(request.out / file)) << file;
+
+  // The scans between updates matched against the best trajectory's map: the same filter and map,
+  // half the error.
+  RunRequest matched = request;
+  matched.out = Scratch("intel_matched");
+  config::SetParameter(matched.parameters, "trajectory_between_updates", "matched", "test");
+  const RunSummary matched_summary = RunSlam(matched);
+  EXPECT_EQ(matched_summary.scans_processed, summary.scans_processed);
+  const nlohmann::json matched_stats = ReadStats(matched.out);
+  EXPECT_EQ(matched_stats["parameters"]["trajectory_between_updates"], "matched");
+  EXPECT_LT(MeanTranslationError(matched_stats), 0.035);
+  EXPECT_LT(MeanTranslationError(matched_stats), 0.6 * MeanTranslationError(stats));
+  EXPECT_LT(MeanRotationError(matched_stats), 0.6);
+  EXPECT_EQ(ReadFile(matched.out / "map.pgm"), ReadFile(request.out / "map.pgm"));
 }
 
-TEST(RunSlam, AcesDerivedCarmenLogAtDefaults) {
+TEST(RunSlam, AcesDerivedCarmenLogAtDefaultsAndWithInterpolatedPosesBetweenUpdates) {
   // FLASER lines carry no range limit: the reader detects ACES' "no return" value, 50 m.
   const RunRequest request = Request("aces", "aces.derived.clf.gz", "aces");
   const RunSummary summary = RunSlam(request);
   EXPECT_EQ(summary.scans_read, 7374u);
   const nlohmann::json stats = ReadStats(request.out);
   EXPECT_EQ(stats["evaluation"]["used"], 1279);
-  EXPECT_LT(stats["evaluation"]["trans_abs"]["mean"].get<double>(), 0.07);
+  EXPECT_LT(MeanTranslationError(stats), 0.07);
+
+  RunRequest interpolated = request;
+  interpolated.out = Scratch("aces_interpolated");
+  config::SetParameter(interpolated.parameters, "trajectory_between_updates", "interpolated",
+                       "test");
+  RunSlam(interpolated);
+  const nlohmann::json interpolated_stats = ReadStats(interpolated.out);
+  EXPECT_LT(MeanTranslationError(interpolated_stats), MeanTranslationError(stats));
+  EXPECT_LT(MeanRotationError(interpolated_stats), MeanRotationError(stats));
+  EXPECT_LT(MeanTranslationError(interpolated_stats), 0.06);
+  EXPECT_EQ(ReadFile(interpolated.out / "map.pgm"), ReadFile(request.out / "map.pgm"));
 }
 
 TEST(RunSlam, SameSeedGivesByteIdenticalOutputs) {
@@ -92,7 +126,15 @@ TEST(RunSlam, TrajectoryHasOnePosePerScanWithMicrosecondStamps) {
     ASSERT_EQ(stamp.size() - stamp.find('.'), 7u) << line;  // six decimals
   }
   EXPECT_EQ(poses, 300);
-  EXPECT_EQ(ReadStats(request.out)["scans_read"], 300);
+  const nlohmann::json stats = ReadStats(request.out);
+  EXPECT_EQ(stats["scans_read"], 300);
+  // The processed scans by stamp, in order, the first scan first.
+  const auto& processed = stats["processed_scan_stamps"];
+  ASSERT_EQ(processed.size(), stats["scans_processed"].get<std::size_t>());
+  ASSERT_GE(processed.size(), 2u);
+  EXPECT_NEAR(processed[0].get<double>(), 976052857.337530, 1e-6);
+  for (std::size_t i = 1; i < processed.size(); ++i)
+    EXPECT_LT(processed[i - 1].get<double>(), processed[i].get<double>());
 }
 
 TEST(RunSlam, MalformedLogIsAnErrorNamingFileAndLine) {

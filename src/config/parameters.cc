@@ -150,6 +150,23 @@ const std::vector<Entry>& Entries() {
        [](const Parameters& p) { return nlohmann::json(p.distributed.workers); }},
       Integer("local_workers", [](Parameters& p) -> int& { return p.distributed.local_workers; }, 0, 1024),
       Text("split", [](Parameters& p) -> std::string& { return p.distributed.split; }),
+      // The trajectory output (ours).
+      {"trajectory_between_updates",
+       [](Parameters& p, const std::string& value, std::string_view origin) {
+         using filter::BetweenUpdates;
+         if (value == "odometry") p.slam.trajectory.between_updates = BetweenUpdates::kOdometry;
+         else if (value == "interpolated") p.slam.trajectory.between_updates = BetweenUpdates::kInterpolated;
+         else if (value == "matched") p.slam.trajectory.between_updates = BetweenUpdates::kMatched;
+         else BadValue(origin, "trajectory_between_updates", value, "odometry, interpolated or matched");
+       },
+       [](const Parameters& p) {
+         switch (p.slam.trajectory.between_updates) {
+           case filter::BetweenUpdates::kInterpolated: return nlohmann::json("interpolated");
+           case filter::BetweenUpdates::kMatched: return nlohmann::json("matched");
+           case filter::BetweenUpdates::kOdometry: break;
+         }
+         return nlohmann::json("odometry");
+       }},
   };
   return entries;
 }

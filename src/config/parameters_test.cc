@@ -45,6 +45,7 @@ TEST(Parameters, DefaultsAreSlamGmappings) {
   EXPECT_EQ(p.slam.matcher.llsamplerange, 0.01);
   EXPECT_EQ(p.slam.matcher.lasamplerange, 0.005);
   EXPECT_FALSE(p.slam.matcher.improved_proposal);
+  EXPECT_EQ(p.slam.trajectory.between_updates, filter::BetweenUpdates::kOdometry);
 }
 
 TEST(Parameters, SetByName) {
@@ -57,6 +58,12 @@ TEST(Parameters, SetByName) {
   EXPECT_EQ(p.slam.motion.srt, 0.3);
   EXPECT_EQ(p.distributed.workers, (std::vector<std::string>{"tcp://127.0.0.1:5555", "tcp://127.0.0.1:5556"}));
   EXPECT_TRUE(p.slam.matcher.improved_proposal);
+  SetParameter(p, "trajectory_between_updates", "matched", "test");
+  EXPECT_EQ(p.slam.trajectory.between_updates, filter::BetweenUpdates::kMatched);
+  EXPECT_EQ(ToJson(p)["trajectory_between_updates"], "matched");
+  SetParameter(p, "trajectory_between_updates", "interpolated", "test");
+  EXPECT_EQ(p.slam.trajectory.between_updates, filter::BetweenUpdates::kInterpolated);
+  EXPECT_EQ(ToJson(p)["trajectory_between_updates"], "interpolated");
 }
 
 TEST(Parameters, ErrorsNameTheOriginAndTheProblem) {
@@ -71,7 +78,16 @@ TEST(Parameters, ErrorsNameTheOriginAndTheProblem) {
   EXPECT_THROW(SetParameter(p, "particles", "0", "x"), ParameterError);
   EXPECT_THROW(SetParameter(p, "sigma", "0.05m", "x"), ParameterError);
   EXPECT_THROW(SetParameter(p, "mode", "cloud", "x"), ParameterError);
+  try {
+    SetParameter(p, "trajectory_between_updates", "smoothed", "params.yaml:4");
+    FAIL();
+  } catch (const ParameterError& e) {
+    EXPECT_NE(std::string(e.what()).find("params.yaml:4"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("odometry, interpolated or matched"), std::string::npos)
+        << e.what();
+  }
   EXPECT_EQ(p.slam.filter.particles, 30);
+  EXPECT_EQ(p.slam.trajectory.between_updates, filter::BetweenUpdates::kOdometry);
 }
 
 TEST(Parameters, YamlUnknownKeyNamesFileAndLine) {

@@ -28,12 +28,26 @@ struct FilterOptions {
   friend bool operator==(const FilterOptions&, const FilterOptions&) = default;
 };
 
+// Where the trajectory puts the scans between two filter updates (ours; slam_gmapping has no
+// trajectory output, only the map → odom transform of the last update).
+enum class BetweenUpdates {
+  kOdometry,  // the last corrected pose composed with the odometry increment (map → odom ⊕ odom)
+  kInterpolated,  // each update's correction spread over the scans since the previous update
+  kMatched,       // each scan matched against the best trajectory's nearby processed scans
+};
+
+struct TrajectoryOptions {
+  BetweenUpdates between_updates = BetweenUpdates::kOdometry;
+  friend bool operator==(const TrajectoryOptions&, const TrajectoryOptions&) = default;
+};
+
 // All options of one SLAM run, one struct per component.
 struct SlamOptions {
   FilterOptions filter;
   MotionModelOptions motion;
   matching::MatcherOptions matcher;
   grid::GridOptions grid;
+  TrajectoryOptions trajectory;
 };
 
 struct Particle {

@@ -1,6 +1,9 @@
 #include "filter/slam_session.h"
 
+#include <algorithm>
 #include <cassert>
+#include <cmath>
+#include <optional>
 
 namespace dgmap::filter {
 
@@ -14,14 +17,27 @@ StepOutcome SlamSession::Add(const geometry::SensorFrame& frame) {
     processed_scans_.push_back(frame.scan);
     processed_frames_.push_back(odometry_.size() - 1);
   }
+  if (filter_.options().trajectory.between_updates == BetweenUpdates::kMatched)
+    between_scans_.push_back(outcome.processed ? geometry::LaserScan{} : frame.scan);
   return outcome;
 }
+
+namespace {
+
+// How much the robot's position can have drifted on one odometry step, in the motion model's
+// terms: its translational noise grows by srr per metre and str per radian.
+double DriftWeight(const geometry::Pose2& step, const MotionModelOptions& motion) {
+  return motion.srr * std::hypot(step.x, step.y) + motion.str * std::abs(step.theta);
+}
+
+}  // namespace
 
 std::vector<StampedFramePose> SlamSession::BestTrajectory() const {
   std::vector<StampedFramePose> poses;
   if (stamps_.empty()) return poses;
   const std::vector<TrajectoryPoint> corrected = filter_.BestTrajectory();
   poses.reserve(stamps_.size());
+  std::vector<std::size_t> anchor_of(stamps_.size());  // index into `corrected`
   std::size_t next = 0;
   geometry::Pose2 anchor_pose, anchor_odometry;
   for (std::size_t frame = 0; frame < stamps_.size(); ++frame) {
@@ -33,10 +49,71 @@ std::vector<StampedFramePose> SlamSession::BestTrajectory() const {
       ++next;
     }
     // The first frame is always processed, so every frame has an anchor.
+    anchor_of[frame] = next - 1;
     pose.pose = geometry::Compose(anchor_pose, geometry::Relative(anchor_odometry, odometry_[frame]));
     poses.push_back(pose);
   }
+  const BetweenUpdates mode = filter_.options().trajectory.between_updates;
+  if (mode != BetweenUpdates::kOdometry) SpreadCorrections(corrected, poses);
+  if (mode == BetweenUpdates::kMatched) MatchBetweenUpdates(corrected, anchor_of, poses);
   return poses;
+}
+
+void SlamSession::SpreadCorrections(const std::vector<TrajectoryPoint>& corrected,
+                                    std::vector<StampedFramePose>& poses) const {
+  // Between updates k and k + 1 the odometry drifts; update k + 1 corrects the drift at once. Here
+  // a frame in between moves from "update k ⊕ odometry" towards "update k + 1 ⊖ odometry" by the
+  // share of the drift accumulated up to it, so the correction is spread instead of a jump.
+  const MotionModelOptions& motion = filter_.options().motion;
+  for (std::size_t k = 0; k + 1 < corrected.size(); ++k) {
+    const std::size_t first = corrected[k].frame, last = corrected[k + 1].frame;
+    if (last - first < 2) continue;
+    std::vector<double> drift(last - first + 1, 0.0);  // drift[i]: accumulated up to first + i
+    for (std::size_t frame = first + 1; frame <= last; ++frame)
+      drift[frame - first] =
+          drift[frame - first - 1] +
+          DriftWeight(geometry::Relative(odometry_[frame - 1], odometry_[frame]), motion);
+    const double total = drift.back();
+    for (std::size_t frame = first + 1; frame < last; ++frame) {
+      // Without motion there is no drift to share: then by the frame count.
+      const double share =
+          total > 0.0 ? drift[frame - first] / total
+                      : static_cast<double>(frame - first) / static_cast<double>(last - first);
+      const geometry::Pose2 from_next = geometry::Compose(
+          corrected[k + 1].pose, geometry::Relative(odometry_[last], odometry_[frame]));
+      poses[frame].pose = geometry::Interpolate(poses[frame].pose, from_next, share);
+    }
+  }
+}
+
+void SlamSession::MatchBetweenUpdates(const std::vector<TrajectoryPoint>& corrected,
+                                      const std::vector<std::size_t>& anchor_of,
+                                      std::vector<StampedFramePose>& poses) const {
+  // Each frame between updates is matched, with GMapping's hill climbing, against a map of the
+  // processed scans around it registered at the best trajectory's poses (endpoints only, like a
+  // particle map), starting from its spread pose. Only the best trajectory's nearby scans: far
+  // ones may belong to a loop the filter closed imperfectly.
+  const SlamOptions& options = filter_.options();
+  std::optional<grid::OccupancyGrid> local;
+  std::size_t local_anchor = corrected.size();
+  for (std::size_t frame = 0; frame < poses.size(); ++frame) {
+    if (poses[frame].processed) continue;
+    const std::size_t anchor = anchor_of[frame];
+    if (anchor != local_anchor) {
+      local.emplace(options.grid);
+      local_anchor = anchor;
+      const std::size_t from = anchor >= kMatchWindow ? anchor - kMatchWindow : 0;
+      const std::size_t to = std::min(corrected.size(), anchor + kMatchWindow + 2);
+      for (std::size_t k = from; k < to; ++k)
+        matching::IntegrateScan(*local, corrected[k].pose,
+                                matching::PrepareScan(processed_scans_[k], options.matcher));
+    }
+    const matching::PreparedScan prepared =
+        matching::PrepareScan(between_scans_[frame], options.matcher);
+    const matching::MatchResult match =
+        matching::HillClimb(*local, poses[frame].pose, prepared, options.matcher);
+    if (match.score > options.matcher.minimumScore) poses[frame].pose = match.pose;
+  }
 }
 
 grid::OccupancyGrid SlamSession::BuildMap() const {

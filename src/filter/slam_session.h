@@ -25,7 +25,9 @@ class SlamSession {
   std::uint64_t frames() const { return odometry_.size(); }
 
   // One pose per frame, from the best particle's trajectory: its corrected pose on processed
-  // frames, and between them the last corrected pose composed with the odometry increment.
+  // frames, and between them what options.trajectory.between_updates says (by default the last
+  // corrected pose composed with the odometry increment). The processed frames' poses are the same
+  // in every mode; the other modes look at later processed scans, so they suit offline output.
   std::vector<StampedFramePose> BestTrajectory() const;
 
   // The map as slam_gmapping publishes it: the processed scans registered along the best
@@ -33,11 +35,24 @@ class SlamSession {
   grid::OccupancyGrid BuildMap() const;
 
  private:
+  // Processed scans on each side of a frame's last update that make up the map it is matched
+  // against in BetweenUpdates::kMatched (about five metres of travel at the default linearUpdate).
+  static constexpr std::size_t kMatchWindow = 5;
+
+  void SpreadCorrections(const std::vector<TrajectoryPoint>& corrected,
+                         std::vector<StampedFramePose>& poses) const;
+  void MatchBetweenUpdates(const std::vector<TrajectoryPoint>& corrected,
+                           const std::vector<std::size_t>& anchor_of,
+                           std::vector<StampedFramePose>& poses) const;
+
   ParticleFilter filter_;
   std::vector<double> stamps_;
   std::vector<geometry::Pose2> odometry_;
   std::vector<geometry::LaserScan> processed_scans_;  // in processing order
   std::vector<std::uint64_t> processed_frames_;
+  // Every frame's scan, kept only for BetweenUpdates::kMatched (empty entries for processed frames,
+  // whose scans are in processed_scans_).
+  std::vector<geometry::LaserScan> between_scans_;
 };
 
 }  // namespace dgmap::filter

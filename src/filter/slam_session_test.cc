@@ -1,0 +1,163 @@
+#include "filter/slam_session.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <numbers>
+
+#include "testing/synthetic_room.h"
+
+namespace dgmap::filter {
+namespace {
+
+// A drive around the synthetic room with its true poses: frames every 0.1 m, odometry that
+// overstates translation by 4 % and turning by 6 % and wobbles by up to 0.6° per frame, so every
+// update corrects a visible drift.
+struct Drive {
+  std::vector<geometry::SensorFrame> frames;
+  std::vector<geometry::Pose2> truth;  // relative to the first frame, the filter's frame
+};
+
+Drive RoomDrive(int count) {
+  const auto walls = testing::Room();
+  Drive drive;
+  const geometry::Pose2 start{-1.0, -0.5, 0.0};
+  geometry::Pose2 truth = start, odometry = start;
+  for (int i = 0; i < count; ++i) {
+    if (i > 0) {
+      const geometry::Pose2 step{0.1, 0.0, 2.0 * std::numbers::pi / 70.0};
+      truth = geometry::Compose(truth, step);
+      odometry = geometry::Compose(
+          odometry, {step.x * 1.04, 0.0, step.theta * 1.06 + 0.01 * std::sin(1.3 * i)});
+    }
+    drive.frames.push_back({testing::SimulateScan(walls, truth, 181, 0.1 * i), odometry});
+    drive.truth.push_back(geometry::Relative(start, truth));
+  }
+  return drive;
+}
+
+SlamOptions Options(BetweenUpdates mode) {
+  SlamOptions options;
+  options.filter.particles = 8;
+  options.filter.seed = 3;
+  options.grid = {.delta = 0.05, .xmin = -8, .ymin = -8, .xmax = 8, .ymax = 8};
+  options.trajectory.between_updates = mode;
+  return options;
+}
+
+std::vector<StampedFramePose> RunSession(const Drive& drive, BetweenUpdates mode) {
+  InProcessBackend backend;
+  SlamSession session(Options(mode), backend);
+  for (const geometry::SensorFrame& frame : drive.frames) session.Add(frame);
+  return session.BestTrajectory();
+}
+
+// The benchmark's kind of error: the relative motion between frames `gap` apart, estimated
+// against true, averaged over every pair and as its worst case.
+struct RelationErrors {
+  double mean = 0.0;
+  double largest = 0.0;
+  double mean_rotation = 0.0;  // radians
+};
+
+RelationErrors Errors(const Drive& drive, const std::vector<StampedFramePose>& poses,
+                      std::size_t gap) {
+  RelationErrors errors;
+  int pairs = 0;
+  for (std::size_t i = gap; i < poses.size(); ++i) {
+    const geometry::Pose2 estimated = geometry::Relative(poses[i - gap].pose, poses[i].pose);
+    const geometry::Pose2 truth = geometry::Relative(drive.truth[i - gap], drive.truth[i]);
+    const double error = std::hypot(estimated.x - truth.x, estimated.y - truth.y);
+    errors.mean += error;
+    errors.mean_rotation += std::abs(geometry::NormalizeAngle(estimated.theta - truth.theta));
+    errors.largest = std::max(errors.largest, error);
+    ++pairs;
+  }
+  errors.mean /= pairs;
+  errors.mean_rotation /= pairs;
+  return errors;
+}
+
+TEST(SlamSessionTrajectory, ModesAgreeOnProcessedFramesAndImproveTheFramesBetween) {
+  const Drive drive = RoomDrive(150);
+  const auto odometry = RunSession(drive, BetweenUpdates::kOdometry);
+  const auto interpolated = RunSession(drive, BetweenUpdates::kInterpolated);
+  const auto matched = RunSession(drive, BetweenUpdates::kMatched);
+  ASSERT_EQ(odometry.size(), drive.frames.size());
+  ASSERT_EQ(interpolated.size(), drive.frames.size());
+  ASSERT_EQ(matched.size(), drive.frames.size());
+
+  int processed = 0;
+  std::size_t last_processed = 0;
+  for (std::size_t i = 0; i < odometry.size(); ++i) {
+    ASSERT_EQ(interpolated[i].processed, odometry[i].processed);
+    ASSERT_EQ(matched[i].processed, odometry[i].processed);
+    EXPECT_EQ(interpolated[i].stamp, drive.frames[i].scan.stamp);
+    if (!odometry[i].processed) continue;
+    // The filter is the same in every mode: the corrected poses are the same bits.
+    EXPECT_EQ(interpolated[i].pose, odometry[i].pose) << i;
+    EXPECT_EQ(matched[i].pose, odometry[i].pose) << i;
+    ++processed;
+    last_processed = i;
+  }
+  ASSERT_GE(processed, 10);
+  ASSERT_LT(last_processed + 1, odometry.size());  // some frames follow the last update
+
+  // Odometry mode is the rule: last corrected pose ⊕ odometry increment.
+  std::size_t anchor = 0;
+  for (std::size_t i = 0; i < odometry.size(); ++i) {
+    if (odometry[i].processed) anchor = i;
+    const geometry::Pose2 expected = geometry::Compose(
+        odometry[anchor].pose,
+        geometry::Relative(drive.frames[anchor].odometry, drive.frames[i].odometry));
+    EXPECT_NEAR(odometry[i].pose.x, expected.x, 1e-12);
+    EXPECT_NEAR(odometry[i].pose.y, expected.y, 1e-12);
+  }
+  // After the last update there is no later correction to spread: interpolated keeps the rule.
+  for (std::size_t i = last_processed; i < odometry.size(); ++i)
+    EXPECT_EQ(interpolated[i].pose, odometry[i].pose);
+
+  for (const std::size_t gap : {1, 4}) {
+    const RelationErrors by_odometry = Errors(drive, odometry, gap);
+    const RelationErrors by_interpolation = Errors(drive, interpolated, gap);
+    const RelationErrors by_matching = Errors(drive, matched, gap);
+    std::printf(
+        "frames %zu apart: mean (largest) error: odometry %.4f (%.4f) m, interpolated %.4f (%.4f) "
+        "m, "
+        "matched %.4f (%.4f) m\n",
+        gap, by_odometry.mean, by_odometry.largest, by_interpolation.mean, by_interpolation.largest,
+        by_matching.mean, by_matching.largest);
+    std::printf(
+        "frames %zu apart: mean rotation error: odometry %.3f°, interpolated %.3f°, matched "
+        "%.3f°\n",
+        gap, by_odometry.mean_rotation * 180 / std::numbers::pi,
+        by_interpolation.mean_rotation * 180 / std::numbers::pi,
+        by_matching.mean_rotation * 180 / std::numbers::pi);
+    EXPECT_LT(by_interpolation.mean, 0.7 * by_odometry.mean) << gap;
+    // The jump at each update, which spreading removes and matching shrinks.
+    EXPECT_LT(by_interpolation.largest, 0.7 * by_odometry.largest) << gap;
+    EXPECT_LT(by_matching.largest, by_odometry.largest) << gap;
+    // The heading is what matching pins down: the odometry's wobble cannot be interpolated away.
+    EXPECT_LT(by_matching.mean_rotation, 0.6 * by_interpolation.mean_rotation) << gap;
+    EXPECT_LT(by_interpolation.mean_rotation, 0.7 * by_odometry.mean_rotation) << gap;
+    // From one frame to the next this odometry is smoother than GMapping's matcher (whose map
+    // holds mean hit points about a cell apart); over a few frames its drift shows.
+    if (gap > 1) {
+      EXPECT_LT(by_matching.mean, 0.7 * by_odometry.mean) << gap;
+    }
+  }
+}
+
+TEST(SlamSessionTrajectory, SameInputSameBitsInEveryMode) {
+  const Drive drive = RoomDrive(60);
+  for (const BetweenUpdates mode :
+       {BetweenUpdates::kOdometry, BetweenUpdates::kInterpolated, BetweenUpdates::kMatched}) {
+    const auto first = RunSession(drive, mode);
+    const auto second = RunSession(drive, mode);
+    ASSERT_EQ(first.size(), second.size());
+    for (std::size_t i = 0; i < first.size(); ++i) EXPECT_EQ(first[i].pose, second[i].pose);
+  }
+}
+
+}  // namespace
+}  // namespace dgmap::filter
