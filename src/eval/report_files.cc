@@ -12,6 +12,8 @@
 #include <stdexcept>
 #include <vector>
 
+#include "eval/svg_header.h"
+
 namespace dgmap::eval {
 
 std::string EscapeXml(std::string_view text) {
@@ -281,12 +283,7 @@ std::string ErrorPlotSvg(std::span<const ErrorPlotSeries> series) {
   const ErrorPlotLayout layout = FitErrorPlot(errors);
 
   fmt::memory_buffer svg;
-  fmt::format_to(std::back_inserter(svg),
-                 "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n"
-                 "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{0}\" height=\"{1}\" "
-                 "viewBox=\"0 0 {0} {1}\" font-family=\"sans-serif\" font-size=\"12\">\n"
-                 "<rect width=\"{0}\" height=\"{1}\" fill=\"white\"/>\n",
-                 ErrorPlotLayout::kWidth, ErrorPlotLayout::kHeight);
+  OpenChartSvg(svg, ErrorPlotLayout::kWidth, ErrorPlotLayout::kHeight);
   DrawErrorPlotAxes(layout, svg);
   for (std::size_t s = 0; s < series.size(); ++s) {
     DrawErrorPlotSeries(layout, errors[s], s, series[s].label, svg);
@@ -306,15 +303,7 @@ std::string OverviewSvg(std::span<const io::StampedPose> trajectory, const Repor
 
   fmt::memory_buffer svg;
   auto out = std::back_inserter(svg);
-  fmt::format_to(out,
-                 "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n"
-                 "<svg xmlns=\"http://www.w3.org/2000/svg\" "
-                 "xmlns:xlink=\"http://www.w3.org/1999/xlink\" width=\"{0:.0f}\" "
-                 "height=\"{1:.0f}\" viewBox=\"{3:.2f} {4:.2f} {0:.2f} {1:.2f}\" "
-                 "font-family=\"sans-serif\" font-size=\"{2:.1f}\">\n"
-                 "<rect x=\"{3:.2f}\" y=\"{4:.2f}\" width=\"{0:.2f}\" height=\"{1:.2f}\" "
-                 "fill=\"white\"/>\n",
-                 frame.width, frame.height, 10.0 * line_width, frame.view_x, frame.view_y);
+  OpenPictureSvg(svg, frame.width, frame.height, frame.view_x, frame.view_y, 10.0 * line_width);
   if (map != nullptr) {
     // xlink:href rather than SVG 2's href: every viewer still reads it, older ones only it.
     fmt::format_to(out,

@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "eval/report_files.h"
+#include "eval/svg_header.h"
 
 namespace dgmap::report {
 namespace {
@@ -137,15 +138,7 @@ std::string TrajectoryOverlaySvg(const eval::MapImage& map,
 
   fmt::memory_buffer svg;
   auto out = std::back_inserter(svg);
-  fmt::format_to(out,
-                 "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n"
-                 "<svg xmlns=\"http://www.w3.org/2000/svg\" "
-                 "xmlns:xlink=\"http://www.w3.org/1999/xlink\" width=\"{0:.0f}\" "
-                 "height=\"{1:.0f}\" viewBox=\"{2:.2f} {3:.2f} {0:.2f} {1:.2f}\" "
-                 "font-family=\"sans-serif\" font-size=\"{4:.1f}\">\n"
-                 "<rect x=\"{2:.2f}\" y=\"{3:.2f}\" width=\"{0:.2f}\" height=\"{1:.2f}\" "
-                 "fill=\"white\"/>\n",
-                 width, height, min_x, min_y, font_size);
+  eval::OpenPictureSvg(svg, width, height, min_x, min_y, font_size);
   // xlink:href rather than SVG 2's href: older viewers read only that. Smooth scaling: the report
   // shows the map smaller than its pixels, where nearest-neighbour sampling makes moiré.
   fmt::format_to(out,
@@ -221,13 +214,8 @@ std::string ScanTimeSvg(std::span<const ScanTimeSeries> series) {
 
   fmt::memory_buffer svg;
   auto out = std::back_inserter(svg);
-  fmt::format_to(out,
-                 "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n"
-                 "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{0}\" height=\"{1}\" "
-                 "viewBox=\"0 0 {0} {1}\" font-family=\"sans-serif\" font-size=\"12\">\n"
-                 "<rect width=\"{0}\" height=\"{1}\" fill=\"white\"/>\n"
-                 "<g class=\"axes\" stroke=\"#bbb\" stroke-width=\"0.5\">\n",
-                 kWidth, kHeight);
+  eval::OpenChartSvg(svg, kWidth, kHeight);
+  fmt::format_to(out, "<g class=\"axes\" stroke=\"#bbb\" stroke-width=\"0.5\">\n");
   for (double ms = 0.0; ms <= y_top + 0.5 * y_step; ms += y_step) {
     fmt::format_to(out,
                    "<line x1=\"{}\" y1=\"{:.2f}\" x2=\"{}\" y2=\"{:.2f}\"/><text x=\"{}\" "
