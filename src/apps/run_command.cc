@@ -35,6 +35,7 @@ struct RunArguments {
   std::optional<int> spawn_workers;
   std::string split;
   std::optional<double> carmen_fov_degrees;
+  std::string odom_at_scan;
   io::LogReadOptions read;
   bool quiet = false;
 };
@@ -65,6 +66,10 @@ void Setup(CLI::App& program) {
   run->add_option("--carmen-fov", arguments->carmen_fov_degrees,
                   "CARMEN FLASER field of view in degrees (default 180; a PARAM line wins)")
       ->check(CLI::Range(1.0, 360.0));
+  run->add_option("--odom-at-scan", arguments->odom_at_scan,
+                  "odometry of a scan: interpolated (default) at its stamp, or the previous sample "
+                  "(for logs whose stamps come in bursts; CARMEN: from the ODOM lines)")
+      ->check(CLI::IsMember({"interpolated", "previous"}));
   run->add_flag("--quiet", arguments->quiet, "no progress output");
   run->callback([arguments] {
     RunRequest request;
@@ -73,6 +78,10 @@ void Setup(CLI::App& program) {
     request.read = arguments->read;
     if (arguments->carmen_fov_degrees)
       request.read.carmen.fov = *arguments->carmen_fov_degrees * std::numbers::pi / 180.0;
+    if (arguments->odom_at_scan == "previous") {
+      request.read.bag.odometry_at_scan = io::OdometryAtScan::kPrevious;
+      request.read.carmen.odometry_at_scan = io::OdometryAtScan::kPrevious;
+    }
     request.relations = arguments->relations;
     request.max_scans = arguments->max_scans;
     request.spawn_workers = arguments->spawn_workers.value_or(0);

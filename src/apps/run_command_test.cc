@@ -8,6 +8,7 @@
 #include <fstream>
 #include <sstream>
 #include <string>
+#include <vector>
 
 #include "testing/paths.h"
 
@@ -19,6 +20,25 @@ std::string ReadFile(const std::filesystem::path& path) {
   std::ostringstream text;
   text << in.rdbuf();
   return text.str();
+}
+
+// A fresh scratch directory for one test.
+std::filesystem::path FreshDirectory(const std::string& name) {
+  const std::filesystem::path work =
+      std::filesystem::temp_directory_path() / (name + "_" + std::to_string(::getpid()));
+  std::filesystem::remove_all(work);
+  std::filesystem::create_directories(work);
+  return work;
+}
+
+// Runs `dgmap run LOG --out WORK/OUT --quiet EXTRA`, its stderr into WORK/OUT.err; the exit status.
+int RunDgmap(const std::filesystem::path& work, const std::string& log, const std::string& out,
+             const std::string& extra) {
+  const std::string command = (testing::BinaryDir() / "dgmap").string() + " run '" +
+                              (work / log).string() + "' --out '" + (work / out).string() +
+                              "' --quiet " + extra + " 2>'" + (work / (out + ".err")).string() +
+                              "'";
+  return std::system(command.c_str());
 }
 
 // The FOV a corrected log declares (it writes the layout of the scans it read; none for the
@@ -37,10 +57,7 @@ double DeclaredFov(const std::filesystem::path& corrected) {
 }
 
 TEST(DgmapRunCommand, CarmenFovSpreadsTheFlaserBeamsOverTheGivenAngle) {
-  const std::filesystem::path work =
-      std::filesystem::temp_directory_path() / ("dgmap_run_command_" + std::to_string(::getpid()));
-  std::filesystem::remove_all(work);
-  std::filesystem::create_directories(work);
+  const std::filesystem::path work = FreshDirectory("dgmap_run_command");
   // Three FLASER lines of five beams in a 2 m wide corridor, no PARAM lines.
   {
     std::ofstream log(work / "corridor.clf");
@@ -48,13 +65,10 @@ TEST(DgmapRunCommand, CarmenFovSpreadsTheFlaserBeamsOverTheGivenAngle) {
       log << "FLASER 5 1.0 1.41 3.0 1.41 1.0 " << 0.1 * i << " 0 0 " << 0.1 * i << " 0 0 "
           << 1.0 + i << " host " << 1.0 + i << "\n";
   }
-  const std::string dgmap = (testing::BinaryDir() / "dgmap").string();
   auto run = [&](const std::string& extra, const std::string& out) {
-    const std::string command = dgmap + " run '" + (work / "corridor.clf").string() + "' --out '" +
-                                (work / out).string() + "' --quiet " + extra + " 2>'" +
-                                (work / (out + ".err")).string() + "'";
-    return std::system(command.c_str());
+    return RunDgmap(work, "corridor.clf", out, extra);
   };
+
   ASSERT_EQ(run("", "default"), 0) << ReadFile(work / "default.err");
   ASSERT_EQ(run("--carmen-fov 179", "fov179"), 0) << ReadFile(work / "fov179.err");
   EXPECT_EQ(DeclaredFov(work / "default" / "corrected.clf"), -1.0);
@@ -64,6 +78,58 @@ TEST(DgmapRunCommand, CarmenFovSpreadsTheFlaserBeamsOverTheGivenAngle) {
   EXPECT_NE(ReadFile(work / "bad.err").find("--carmen-fov"), std::string::npos)
       << ReadFile(work / "bad.err");
   EXPECT_FALSE(std::filesystem::exists(work / "bad"));
+  std::filesystem::remove_all(work);
+}
+
+// The odometry slot of the corrected log's FLASER lines: the odometry each scan was given.
+std::vector<double> FlaserOdometryX(const std::filesystem::path& corrected) {
+  std::istringstream lines(ReadFile(corrected));
+  std::string line;
+  std::vector<double> xs;
+  while (std::getline(lines, line)) {
+    std::istringstream fields(line);
+    std::string kind;
+    int beams = 0;
+    if (!(fields >> kind >> beams) || kind != "FLASER") continue;
+    double value = 0.0;
+    for (int i = 0; i < beams + 3; ++i) fields >> value;  // ranges, then the pose slot
+    fields >> value;
+    xs.push_back(value);
+  }
+  return xs;
+}
+
+TEST(DgmapRunCommand, OdomAtScanPreviousTakesTheOdometryLineBeforeEachScan) {
+  const std::filesystem::path work = FreshDirectory("dgmap_odom_at_scan");
+  {
+    // ODOM at x = 0, 0.1, 0.2, … every 0.1 s; a scan 0.05 s after each even one.
+    std::ofstream log(work / "burst.clf");
+    for (int i = 0; i < 6; ++i) {
+      log << "ODOM " << 0.1 * i << " 0 0 0 0 0 " << 1.0 + 0.1 * i << " host " << 1.0 + 0.1 * i
+          << "\n";
+      if (i % 2 == 0)
+        log << "FLASER 5 1.0 1.41 3.0 1.41 1.0 9 9 0 9 9 0 " << 1.05 + 0.1 * i << " host "
+            << 1.05 + 0.1 * i << "\n";
+    }
+  }
+  auto run = [&](const std::string& extra, const std::string& out) {
+    return RunDgmap(work, "burst.clf", out, extra);
+  };
+
+  ASSERT_EQ(run("", "line"), 0) << ReadFile(work / "line.err");
+  ASSERT_EQ(run("--odom-at-scan previous", "previous"), 0) << ReadFile(work / "previous.err");
+  // By default a FLASER line's own odometry slot (9); with previous, the ODOM line before it.
+  const std::vector<double> line = FlaserOdometryX(work / "line" / "corrected.clf");
+  const std::vector<double> previous = FlaserOdometryX(work / "previous" / "corrected.clf");
+  ASSERT_EQ(line.size(), 3u);
+  ASSERT_EQ(previous.size(), 3u);
+  for (double x : line) EXPECT_EQ(x, 9.0);
+  EXPECT_NEAR(previous[0], 0.0, 1e-9);
+  EXPECT_NEAR(previous[1], 0.2, 1e-9);
+  EXPECT_NEAR(previous[2], 0.4, 1e-9);
+  EXPECT_NE(run("--odom-at-scan nearest", "bad"), 0);
+  EXPECT_NE(ReadFile(work / "bad.err").find("--odom-at-scan"), std::string::npos)
+      << ReadFile(work / "bad.err");
   std::filesystem::remove_all(work);
 }
 

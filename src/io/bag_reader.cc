@@ -304,7 +304,8 @@ class BagReader : public ra::MessageVisitor {
       const Mount& mount = mounts[scan_frame_index_[i]];
       frame.scan.mount = mount.pose;
       if (mount.upside_down) geometry::MirrorUpsideDown(frame.scan);
-      const InterpolatedOdometry odometry = InterpolateOdometry(odometry_, frame.scan.stamp);
+      const InterpolatedOdometry odometry =
+          OdometryAt(odometry_, frame.scan.stamp, options_.odometry_at_scan);
       frame.odometry = odometry.pose;
       if (odometry.clamped) ++report_.odometry_clamped;
       log.frames.push_back(std::move(frame));

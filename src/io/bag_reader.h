@@ -7,6 +7,7 @@
 #include <string>
 
 #include "io/log.h"
+#include "io/odometry_interpolation.h"
 #include "io/read_report.h"
 
 namespace dgmap::io {
@@ -19,10 +20,12 @@ struct BagOptions {
   bool use_tf = false;
   std::string base_frame = "base_link";
   std::string odom_frame = "odom";
+  OdometryAtScan odometry_at_scan = OdometryAtScan::kInterpolated;
 };
 
 // Frames: every scan on scan_topic, stamped with its header stamp rounded to microseconds, in stamp
-// order, with the odometry linearly interpolated at that stamp (nearest sample before the first or
+// order, with the odometry linearly interpolated at that stamp (or the sample before it, as
+// odometry_at_scan says; nearest sample before the first or
 // after the last one, counted in ReadReport::odometry_clamped). The laser mount is the base_frame →
 // scan frame transform from /tf_static (or, failing that, the first one on /tf), projected onto the
 // plane; a laser rolled by π is mirrored (MirrorUpsideDown). No transform for the laser frame: the

@@ -311,6 +311,20 @@ TEST_P(FixtureBagTest, UpsideDownLaserOnAChainOfStaticTransforms) {
   EXPECT_NEAR(ReadBag(path_, from_tf).frames[0].odometry.x, 15.0, 1e-9);
 }
 
+TEST_P(FixtureBagTest, PreviousOdometrySampleOnRequest) {
+  // Samples at 9.95, 10.05, 10.15 s (x = 1, 2, 3); scans at 10.0, 10.1, 10.2 s.
+  BagOptions previous;
+  previous.odometry_at_scan = OdometryAtScan::kPrevious;
+  ReadReport report;
+  const Log log = ReadBag(path_, previous, &report);
+  ASSERT_EQ(log.frames.size(), 3u);
+  EXPECT_EQ(log.frames[0].odometry.x, 1.0);
+  EXPECT_EQ(log.frames[1].odometry.x, 2.0);
+  EXPECT_EQ(log.frames[2].odometry.x, 3.0);
+  EXPECT_NEAR(log.frames[1].odometry.theta, 0.2, 1e-9);
+  EXPECT_EQ(report.odometry_clamped, 1u);  // the last scan is after the last sample
+}
+
 TEST_P(FixtureBagTest, TiltedLaserIsRejectedAndAnUnknownFrameSitsAtTheOrigin) {
   BagOptions tilted;
   tilted.scan_topic = "/scan_tilted";

@@ -229,12 +229,14 @@ class CarmenParser {
     std::vector<ParsedScan>& scans = scans_[kind];
     report_.reordered += SortByStamp(scans, [](const ParsedScan& s) { return s.scan.stamp; });
 
-    const bool from_odom_lines =
-        options_.interpolate_odometry || kLaserKinds[kind].format == LaserFormat::kRawLaser;
+    const bool previous = options_.odometry_at_scan == OdometryAtScan::kPrevious;
+    const bool from_odom_lines = options_.interpolate_odometry || previous ||
+                                 kLaserKinds[kind].format == LaserFormat::kRawLaser;
     if (from_odom_lines && log.odometry.empty()) {
       throw InputError(path_ + ": " + std::string(kLaserKinds[kind].name) +
                        " scans need odometry from ODOM lines " +
                        (options_.interpolate_odometry ? "(interpolate_odometry is set)"
+                        : previous                    ? "(odometry at scan: previous)"
                                                       : "(RAWLASER lines carry no pose)") +
                        ", but the log has no ODOM lines");
     }
@@ -242,7 +244,8 @@ class CarmenParser {
     for (ParsedScan& parsed : scans) {
       geometry::SensorFrame frame;
       if (from_odom_lines) {
-        const InterpolatedOdometry odometry = InterpolateOdometry(log.odometry, parsed.scan.stamp);
+        const InterpolatedOdometry odometry =
+            OdometryAt(log.odometry, parsed.scan.stamp, options_.odometry_at_scan);
         frame.odometry = odometry.pose;
         if (odometry.clamped) ++report_.odometry_clamped;
       } else {

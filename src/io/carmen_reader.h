@@ -21,6 +21,7 @@
 #include <string>
 
 #include "io/log.h"
+#include "io/odometry_interpolation.h"
 #include "io/read_report.h"
 
 namespace dgmap::io {
@@ -40,6 +41,8 @@ struct CarmenOptions {
   // Take a scan's odometry from the ODOM lines, interpolated at the scan stamp, instead of the
   // odometry the FLASER/ROBOTLASER line carries.
   bool interpolate_odometry = false;
+  // kPrevious: take it from the ODOM lines too, as the last one at or before the scan's stamp.
+  OdometryAtScan odometry_at_scan = OdometryAtScan::kInterpolated;
   bool use_params = true;  // apply the log's PARAM lines
   // Which laser messages become frames: "FLASER", "RLASER", "ROBOTLASER1", "ROBOTLASER2",
   // "RAWLASER1".."RAWLASER4". Empty: the first of FLASER, ROBOTLASER1, RAWLASER1 the log holds

@@ -215,6 +215,23 @@ TEST(ReadCarmenLog, InterpolateOdometryOptionUsesOdomLinesForFlaser) {
   EXPECT_EQ(log.logged_poses[0], (geometry::Pose2{1, 2, 0.5}));  // still the line's pose
 }
 
+TEST(ReadCarmenLog, PreviousOdometryOptionTakesTheLastOdomLineBeforeTheScan) {
+  ScratchDirectory directory;
+  const auto path = directory / "log.clf";
+  WriteFile(path, Odom(0, 0, 0, 10.0) + Odom(1, 0, 0, 10.4) + Flaser(3, 10.5) +
+                      Odom(2, 0, 0, 10.6) + Flaser(3, 10.6));
+  CarmenOptions options;
+  options.odometry_at_scan = OdometryAtScan::kPrevious;
+  const Log log = ReadCarmenLog(path, options);
+  ASSERT_EQ(log.frames.size(), 2u);
+  EXPECT_EQ(log.frames[0].odometry, (geometry::Pose2{1.0, 0.0, 0.0}));
+  EXPECT_EQ(log.frames[1].odometry, (geometry::Pose2{2.0, 0.0, 0.0}));  // at the stamp: that one
+  // Without ODOM lines there is no previous sample: an error that says why.
+  WriteFile(path, Flaser(3, 10.5));
+  EXPECT_THAT([&] { ReadCarmenLog(path, options); },
+              ::testing::ThrowsMessage<InputError>(HasSubstr("(odometry at scan: previous)")));
+}
+
 TEST(ReadCarmenLog, SelectsOneLaserMessageType) {
   ScratchDirectory directory;
   const auto path = directory / "log.clf";

@@ -51,5 +51,21 @@ TEST(InterpolateOdometry, AngleTakesTheShorterArcAcrossPi) {
   EXPECT_NEAR(std::abs(InterpolateOdometry(samples, 0.5).pose.theta), kPi, 1e-12);
 }
 
+TEST(OdometryAt, PreviousIsTheLastSampleAtOrBeforeTheStamp) {
+  const std::vector<OdometrySample> samples = {
+      {1.0, {0, 0, 0}}, {2.0, {1, 2, 0.2}}, {4.0, {3, 2, 0.4}}};
+  EXPECT_EQ(OdometryAt(samples, 1.9, OdometryAtScan::kPrevious).pose, samples[0].pose);
+  EXPECT_EQ(OdometryAt(samples, 2.0, OdometryAtScan::kPrevious).pose, samples[1].pose);
+  EXPECT_EQ(OdometryAt(samples, 3.999, OdometryAtScan::kPrevious).pose, samples[1].pose);
+  EXPECT_FALSE(OdometryAt(samples, 3.999, OdometryAtScan::kPrevious).clamped);
+  EXPECT_TRUE(OdometryAt(samples, 0.5, OdometryAtScan::kPrevious).clamped);
+  EXPECT_EQ(OdometryAt(samples, 0.5, OdometryAtScan::kPrevious).pose, samples[0].pose);
+  EXPECT_TRUE(OdometryAt(samples, 5.0, OdometryAtScan::kPrevious).clamped);
+  EXPECT_FALSE(OdometryAt(samples, 4.0, OdometryAtScan::kPrevious).clamped);
+  // Interpolated is InterpolateOdometry.
+  EXPECT_EQ(OdometryAt(samples, 1.25, OdometryAtScan::kInterpolated).pose,
+            InterpolateOdometry(samples, 1.25).pose);
+}
+
 }  // namespace
 }  // namespace dgmap::io
