@@ -24,9 +24,9 @@ struct BagOptions {
 };
 
 // Frames: every scan on scan_topic, stamped with its header stamp rounded to microseconds, in stamp
-// order, with the odometry linearly interpolated at that stamp (or the sample before it, as
-// odometry_at_scan says; nearest sample before the first or
-// after the last one, counted in ReadReport::odometry_clamped). The laser mount is the base_frame →
+// order, with the odometry linearly interpolated at that stamp, or the last sample at or before it
+// (odometry_at_scan); the nearest sample before the first or after the last one, counted in
+// ReadReport::odometry_clamped. The laser mount is the base_frame →
 // scan frame transform from /tf_static (or, failing that, the first one on /tf), projected onto the
 // plane; a laser rolled by π is mirrored (MirrorUpsideDown). No transform for the laser frame: the
 // laser sits at the base origin (noted in the report). Odometry: the odom stream, also µs-rounded.
