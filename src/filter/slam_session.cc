@@ -37,7 +37,6 @@ std::vector<StampedFramePose> SlamSession::BestTrajectory() const {
   if (stamps_.empty()) return poses;
   const std::vector<TrajectoryPoint> corrected = filter_.BestTrajectory();
   poses.reserve(stamps_.size());
-  std::vector<std::size_t> anchor_of(stamps_.size());  // index into `corrected`
   std::size_t next = 0;
   geometry::Pose2 anchor_pose, anchor_odometry;
   for (std::size_t frame = 0; frame < stamps_.size(); ++frame) {
@@ -49,13 +48,12 @@ std::vector<StampedFramePose> SlamSession::BestTrajectory() const {
       ++next;
     }
     // The first frame is always processed, so every frame has an anchor.
-    anchor_of[frame] = next - 1;
     pose.pose = geometry::Compose(anchor_pose, geometry::Relative(anchor_odometry, odometry_[frame]));
     poses.push_back(pose);
   }
   const BetweenUpdates mode = filter_.options().trajectory.between_updates;
   if (mode != BetweenUpdates::kOdometry) SpreadCorrections(corrected, poses);
-  if (mode == BetweenUpdates::kMatched) MatchBetweenUpdates(corrected, anchor_of, poses);
+  if (mode == BetweenUpdates::kMatched) MatchBetweenUpdates(corrected, poses);
   return poses;
 }
 
@@ -87,26 +85,32 @@ void SlamSession::SpreadCorrections(const std::vector<TrajectoryPoint>& correcte
 }
 
 void SlamSession::MatchBetweenUpdates(const std::vector<TrajectoryPoint>& corrected,
-                                      const std::vector<std::size_t>& anchor_of,
                                       std::vector<StampedFramePose>& poses) const {
   // Each frame between updates is matched, with GMapping's hill climbing, against a map of the
   // processed scans around it registered at the best trajectory's poses (endpoints only, like a
   // particle map), starting from its spread pose. Only the best trajectory's nearby scans: far
   // ones may belong to a loop the filter closed imperfectly.
   const SlamOptions& options = filter_.options();
+  // Each processed scan joins up to 2 · kMatchWindow + 2 local maps: prepared once.
+  std::vector<matching::PreparedScan> processed;
+  processed.reserve(processed_scans_.size());
+  for (const geometry::LaserScan& scan : processed_scans_)
+    processed.push_back(matching::PrepareScan(scan, options.matcher));
   std::optional<grid::OccupancyGrid> local;
-  std::size_t local_anchor = corrected.size();
+  std::size_t updates_seen = 0;  // the first frame is always an update
   for (std::size_t frame = 0; frame < poses.size(); ++frame) {
-    if (poses[frame].processed) continue;
-    const std::size_t anchor = anchor_of[frame];
-    if (anchor != local_anchor) {
+    if (poses[frame].processed) {
+      ++updates_seen;
+      local.reset();  // the frames after this update match against a map around it
+      continue;
+    }
+    if (!local) {
+      const std::size_t anchor = updates_seen - 1;  // index into `corrected` of the last update
       local.emplace(options.grid);
-      local_anchor = anchor;
       const std::size_t from = anchor >= kMatchWindow ? anchor - kMatchWindow : 0;
       const std::size_t to = std::min(corrected.size(), anchor + kMatchWindow + 2);
       for (std::size_t k = from; k < to; ++k)
-        matching::IntegrateScan(*local, corrected[k].pose,
-                                matching::PrepareScan(processed_scans_[k], options.matcher));
+        matching::IntegrateScan(*local, corrected[k].pose, processed[k]);
     }
     const matching::PreparedScan prepared =
         matching::PrepareScan(between_scans_[frame], options.matcher);

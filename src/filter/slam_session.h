@@ -42,7 +42,6 @@ class SlamSession {
   void SpreadCorrections(const std::vector<TrajectoryPoint>& corrected,
                          std::vector<StampedFramePose>& poses) const;
   void MatchBetweenUpdates(const std::vector<TrajectoryPoint>& corrected,
-                           const std::vector<std::size_t>& anchor_of,
                            std::vector<StampedFramePose>& poses) const;
 
   ParticleFilter filter_;
