@@ -1,3 +1,4 @@
+find_package(nlohmann_json REQUIRED)
 find_package(CLI11 REQUIRED)
 # Every *_command.cc registers one sub-command of `dgmap` (see command.h).
 file(GLOB DGMAP_COMMAND_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_command.cc)
@@ -11,7 +12,7 @@ target_link_libraries(dgmap PRIVATE dgmap_run dgmap_app_libraries CLI11::CLI11 d
 # target_link_libraries(dgmap_app_libraries INTERFACE <target>).
 set_target_properties(dgmap PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
 dgmap_test(run_test SOURCES run_pipeline_test.cc LIBS dgmap_run)
-dgmap_test(run_command_test SOURCES run_command_test.cc)
+dgmap_test(run_command_test SOURCES run_command_test.cc LIBS nlohmann_json::nlohmann_json)
 add_dependencies(run_command_test dgmap)
 
 # The simulator issue's acceptance (office, N = 30), through the program: simulate, run, eval.

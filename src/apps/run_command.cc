@@ -101,6 +101,12 @@ void Setup(CLI::App& program) {
     if (!arguments->split.empty()) config::SetParameter(p, "split", arguments->split, "--split");
     request.progress = Progress::DetectStyle(stderr, arguments->quiet);
     const RunSummary summary = RunSlam(request);
+    constexpr std::size_t kShownWarnings = 10;
+    for (std::size_t i = 0; i < summary.warnings.size() && i < kShownWarnings; ++i)
+      std::fprintf(stderr, "dgmap run: warning: %s\n", summary.warnings[i].c_str());
+    if (summary.warnings.size() > kShownWarnings)
+      std::fprintf(stderr, "dgmap run: warning: and %zu more (stats.json \"warnings\")\n",
+                   summary.warnings.size() - kShownWarnings);
     if (!arguments->quiet) {
       std::fprintf(stderr, "dgmap run: %llu scans read, %llu processed in %.2f s of SLAM (%.1f ms per processed scan); outputs in %s\n",
                    static_cast<unsigned long long>(summary.scans_read),

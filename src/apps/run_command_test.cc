@@ -3,12 +3,15 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
 #include <string>
 #include <vector>
+
+#include <nlohmann/json.hpp>
 
 #include "testing/paths.h"
 
@@ -130,6 +133,49 @@ TEST(DgmapRunCommand, OdomAtScanPreviousTakesTheOdometryLineBeforeEachScan) {
   EXPECT_NE(run("--odom-at-scan nearest", "bad"), 0);
   EXPECT_NE(ReadFile(work / "bad.err").find("--odom-at-scan"), std::string::npos)
       << ReadFile(work / "bad.err");
+  std::filesystem::remove_all(work);
+}
+
+// Corrupt data in a log that is otherwise fine: one odometry sample a thousand kilometres off and
+// a reading of 5 km where the PARAM line allows 10^9 m. The run goes to the end (it used to run out
+// of memory), names what it set aside on stderr and in stats.json, and keeps the trajectory where
+// the good data puts it.
+TEST(DgmapRunCommand, CorruptOdometryAndRangesAreReportedAndSetAside) {
+  const std::filesystem::path work = FreshDirectory("dgmap_corrupt");
+  {
+    std::ofstream log(work / "corrupt.clf");
+    log << "PARAM robot_front_laser_max 1e9 0 host 0\n";
+    for (int i = 0; i < 8; ++i) {
+      const double x = i == 4 ? 1e6 : 0.1 * i;
+      log << "FLASER 5 1.0 1.41 " << (i == 6 ? "5000" : "3.0") << " 1.41 1.0 " << x << " 0 0 " << x
+          << " 0 0 " << 1.0 + i << " host " << 1.0 + i << "\n";
+    }
+  }
+  ASSERT_EQ(RunDgmap(work, "corrupt.clf", "out", ""), 0) << ReadFile(work / "out.err");
+  const std::string err = ReadFile(work / "out.err");
+  EXPECT_NE(err.find("warning: scan 4 (stamp 5.000000): the odometry jumps 1e+06 m"),
+            std::string::npos)
+      << err;
+  EXPECT_NE(err.find("warning: scan 5 (stamp 6.000000)"), std::string::npos) << err;
+  EXPECT_NE(err.find("warning: 1 readings beyond 1000 m"), std::string::npos) << err;
+  const auto stats = nlohmann::json::parse(ReadFile(work / "out" / "stats.json"));
+  ASSERT_EQ(stats["odometry_jumps"].size(), 2u);
+  EXPECT_EQ(stats["odometry_jumps"][0]["scan"], 4);
+  EXPECT_EQ(stats["implausible_ranges"], 1);
+  EXPECT_EQ(stats["scans_read"], 8);
+  // Every pose stays near the 0.7 m the good odometry covers (less the two dropped steps).
+  std::istringstream tum(ReadFile(work / "out" / "trajectory.tum"));
+  std::string line;
+  int poses = 0;
+  while (std::getline(tum, line)) {
+    if (line.empty() || line[0] == '#') continue;
+    std::istringstream fields(line);
+    double stamp = 0.0, x = 0.0, y = 0.0;
+    fields >> stamp >> x >> y;
+    EXPECT_LT(std::hypot(x, y), 1.0) << line;
+    ++poses;
+  }
+  EXPECT_EQ(poses, 8);
   std::filesystem::remove_all(work);
 }
 

@@ -5,6 +5,7 @@
 #include <atomic>
 #include <chrono>
 #include <csignal>
+#include <cstdio>
 #include <fstream>
 
 #include <nlohmann/json.hpp>
@@ -88,6 +89,8 @@ RunSummary RunSlam(const RunRequest& request) {
   std::vector<double> step_ms;
   std::vector<double> processed_stamps;  // of the scans that updated the filter
   std::uint64_t resamplings = 0, evaluations = 0;
+  nlohmann::json odometry_jumps = nlohmann::json::array();
+  std::uint64_t implausible_ranges = 0;
   double slam_seconds = 0.0;
   Progress progress(request.progress, log.frames.size());
   {
@@ -101,6 +104,19 @@ RunSummary RunSlam(const RunRequest& request) {
       const filter::StepOutcome outcome = session.Add(log.frames[i]);
       const double seconds = Seconds(Clock::now() - step_start);
       slam_seconds += seconds;
+      if (outcome.odometry_jump > 0.0) {
+        odometry_jumps.push_back(
+            {{"scan", i}, {"stamp", log.frames[i].scan.stamp}, {"metres", outcome.odometry_jump}});
+        char line[200];
+        std::snprintf(
+            line, sizeof line,
+            "scan %zu (stamp %.6f): the odometry jumps %.6g m from the previous scan, more "
+            "than %.0f m: taken as a reset, the robot did not move",
+            i, log.frames[i].scan.stamp, outcome.odometry_jump,
+            filter::SlamSession::kOdometryJumpLimit);
+        summary.warnings.push_back(line);
+      }
+      implausible_ranges += outcome.implausible_ranges;
       if (outcome.processed) {
         step_ms.push_back(1000.0 * seconds);
         processed_stamps.push_back(log.frames[i].scan.stamp);
@@ -122,7 +138,21 @@ RunSummary RunSlam(const RunRequest& request) {
   eval::WriteTum(request.out / "trajectory.tum", trajectory);
   io::MapWriteOptions map_options;
   map_options.occ_thresh = request.parameters.node.occ_thresh;
-  io::WriteMapFiles(session.BuildMap(), request.out / "map", map_options);
+  if (implausible_ranges > 0) {
+    summary.warnings.push_back(
+        std::to_string(implausible_ranges) + " readings beyond " +
+        std::to_string(static_cast<int>(geometry::kMaxPlausibleRange)) +
+        " m (below the log's range_max) were taken as no return: no laser measures that far");
+  }
+  const grid::OccupancyGrid map = session.BuildMap();
+  if (map.dropped_writes() > 0) {
+    summary.warnings.push_back(
+        std::to_string(map.dropped_writes()) +
+        " map cells were left out: they lie beyond the largest map a grid holds (2^18 "
+        "patches of 32 × 32 cells, 819 m square at 5 cm): readings far from the rest of "
+        "the map, or a map that needs a larger delta");
+  }
+  io::WriteMapFiles(map, request.out / "map", map_options);
   // Frames without a corrected pose (after an interruption) are left out of the corrected log.
   io::WriteCorrectedCarmenLog(request.out / "corrected.clf", log, trajectory);
   const auto write_done = Clock::now();
@@ -150,6 +180,10 @@ RunSummary RunSlam(const RunRequest& request) {
   stats["parameters"] = config::ToJson(request.parameters);
   stats["reader"] = {{"skipped", report.skipped}, {"odometry_clamped", report.odometry_clamped},
                      {"reordered", report.reordered}, {"notes", report.notes}};
+  stats["odometry_jumps"] = odometry_jumps;
+  stats["map_cells_dropped"] = map.dropped_writes();
+  stats["implausible_ranges"] = implausible_ranges;
+  stats["warnings"] = summary.warnings;
   if (backend.accounting) stats["distributed"] = backend.accounting();
   if (!relations.empty()) {
     const eval::Report evaluation = eval::Evaluate(trajectory, relations, {}, log.odometry);

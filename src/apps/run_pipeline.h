@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "apps/progress.h"
 #include "config/parameters.h"
@@ -28,6 +29,9 @@ struct RunSummary {
   std::uint64_t scans_processed = 0;
   double slam_seconds = 0.0;
   bool interrupted = false;  // SIGINT/SIGTERM: outputs hold what was processed
+  // What the input made the run do that a user should hear of (odometry jumps, map writes beyond
+  // the grid's extent), one line each; also in stats.json.
+  std::vector<std::string> warnings;
 };
 
 // Reads the log, runs SLAM, writes into request.out: map.pgm, map.yaml, map.png, trajectory.tum,

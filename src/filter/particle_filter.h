@@ -63,6 +63,10 @@ struct StepOutcome {
   double neff = 0.0;
   int best_particle = 0;
   int score_evaluations = 0;  // summed over particles
+  // SlamSession: the length (m) of an odometry step it dropped as a jump before this scan, or 0.
+  double odometry_jump = 0.0;
+  // SlamSession: readings of this scan beyond geometry::kMaxPlausibleRange (taken as no return).
+  std::size_t implausible_ranges = 0;
 };
 
 class ParticleFilter {

@@ -9,8 +9,19 @@ namespace dgmap::filter {
 
 SlamSession::SlamSession(const SlamOptions& options, MatchingBackend& backend) : filter_(options, backend) {}
 
-StepOutcome SlamSession::Add(const geometry::SensorFrame& frame) {
-  const StepOutcome outcome = filter_.ProcessScan(frame);
+StepOutcome SlamSession::Add(const geometry::SensorFrame& input) {
+  // The odometry the filter and the outputs see: the input's, re-anchored after every jump.
+  const geometry::Pose2 odometry = Reanchored(input.odometry);
+  const double jump = jump_;
+  std::optional<geometry::SensorFrame> reanchored;
+  if (odometry != input.odometry) {
+    reanchored.emplace(input);
+    reanchored->odometry = odometry;
+  }
+  const geometry::SensorFrame& frame = reanchored ? *reanchored : input;
+  StepOutcome outcome = filter_.ProcessScan(frame);
+  outcome.odometry_jump = jump;
+  outcome.implausible_ranges = frame.scan.implausible_count();
   stamps_.push_back(frame.scan.stamp);
   odometry_.push_back(frame.odometry);
   if (outcome.processed) {
@@ -20,6 +31,25 @@ StepOutcome SlamSession::Add(const geometry::SensorFrame& frame) {
   if (filter_.options().trajectory.between_updates == BetweenUpdates::kMatched)
     between_scans_.push_back(outcome.processed ? geometry::LaserScan{} : frame.scan);
   return outcome;
+}
+
+geometry::Pose2 SlamSession::Reanchored(const geometry::Pose2& raw) {
+  jump_ = 0.0;
+  if (last_raw_odometry_) {
+    const double step = std::hypot(raw.x - last_raw_odometry_->x, raw.y - last_raw_odometry_->y);
+    // Also catches the non-finite step of a sample at ±1e308.
+    if (!(step <= kOdometryJumpLimit)) {
+      jump_ = step;
+      last_raw_odometry_ = raw;
+      // From here on offset ⊕ raw continues from the last frame's pose, as if it had not moved.
+      // This frame gets that pose exactly (offset ⊕ raw would round at a raw value like 1e308).
+      odometry_offset_ = geometry::Compose(odometry_.back(), geometry::Inverse(raw));
+      return odometry_.back();
+    }
+  }
+  last_raw_odometry_ = raw;
+  if (odometry_offset_ == geometry::Pose2{}) return raw;
+  return geometry::Compose(odometry_offset_, raw);
 }
 
 namespace {

@@ -3,6 +3,7 @@
 // (stamps and odometry of every frame, the processed scans). Pure: no I/O, threads or clocks.
 
 #include <cstdint>
+#include <optional>
 #include <vector>
 
 #include "filter/particle_filter.h"
@@ -19,7 +20,16 @@ class SlamSession {
  public:
   SlamSession(const SlamOptions& options, MatchingBackend& backend);
 
+  // Adds the next frame. A frame whose odometry lies more than kOdometryJumpLimit from the
+  // previous frame's is taken as an odometry reset or a corrupt sample: the filter sees no motion
+  // for it, and the odometry after it continues from there (StepOutcome::odometry_jump reports it).
   StepOutcome Add(const geometry::SensorFrame& frame);
+
+  // GMapping prints "the odometry has a big jump here" when the odometry moved more than 20 m
+  // between two filter updates, and goes on, wherever the bad value leads (a sample at 1e6 m grows
+  // every particle's map to match and runs out of memory). 20 m between two scans is no motion a
+  // robot makes, so here the step is dropped instead.
+  static constexpr double kOdometryJumpLimit = 20.0;
 
   const ParticleFilter& filter() const { return filter_; }
   std::uint64_t frames() const { return odometry_.size(); }
@@ -44,7 +54,13 @@ class SlamSession {
   void MatchBetweenUpdates(const std::vector<TrajectoryPoint>& corrected,
                            std::vector<StampedFramePose>& poses) const;
 
+  // The input odometry re-anchored after jumps (see Add); sets jump_ to the dropped step or 0.
+  geometry::Pose2 Reanchored(const geometry::Pose2& raw);
+
   ParticleFilter filter_;
+  std::optional<geometry::Pose2> last_raw_odometry_;
+  geometry::Pose2 odometry_offset_;  // identity until the first jump
+  double jump_ = 0.0;
   std::vector<double> stamps_;
   std::vector<geometry::Pose2> odometry_;
   std::vector<geometry::LaserScan> processed_scans_;  // in processing order

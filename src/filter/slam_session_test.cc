@@ -159,5 +159,67 @@ TEST(SlamSessionTrajectory, SameInputSameBitsInEveryMode) {
   }
 }
 
+// A corrupt odometry sample (one frame at 1e308 m, or 10 km away) and an odometry reset (every
+// frame from one on shifted by 500 m) are dropped as jumps: the filter sees no motion for that
+// frame, and the trajectory goes on where it was instead of following the bad value (which used to
+// grow every particle's map to match and exhaust the memory).
+TEST(SlamSessionOdometry, JumpsAreTakenAsNoMotion) {
+  const Drive drive = RoomDrive(60);
+  const auto clean = RunSession(drive, BetweenUpdates::kOdometry);
+  const std::size_t bad = 31;
+  for (const double offset : {1e308, 1e4}) {
+    Drive glitch = drive;
+    glitch.frames[bad].odometry.x += offset;
+    InProcessBackend backend;
+    SlamSession session(Options(BetweenUpdates::kOdometry), backend);
+    std::vector<double> jumps;
+    for (const geometry::SensorFrame& frame : glitch.frames)
+      jumps.push_back(session.Add(frame).odometry_jump);
+    for (std::size_t i = 0; i < jumps.size(); ++i) {
+      if (i == bad || i == bad + 1) {
+        EXPECT_GT(jumps[i], 0.99 * offset) << i;  // into the bad sample and back out of it
+      } else {
+        EXPECT_EQ(jumps[i], 0.0) << i;
+      }
+    }
+    const auto poses = session.BestTrajectory();
+    ASSERT_EQ(poses.size(), clean.size());
+    // Frames bad and bad + 1 did not move; the rest moved as before: the end lies within the two
+    // dropped steps (0.2 m) of the clean run's.
+    EXPECT_EQ(poses[bad].pose, poses[bad - 1].pose);
+    for (const StampedFramePose& pose : poses)
+      EXPECT_LT(std::hypot(pose.pose.x, pose.pose.y), 10.0);
+    EXPECT_LT(std::hypot(poses.back().pose.x - clean.back().pose.x,
+                         poses.back().pose.y - clean.back().pose.y),
+              0.3);
+  }
+  Drive reset = drive;
+  for (std::size_t i = bad; i < reset.frames.size(); ++i) reset.frames[i].odometry.y -= 500.0;
+  InProcessBackend backend;
+  SlamSession session(Options(BetweenUpdates::kOdometry), backend);
+  int jumps = 0;
+  for (const geometry::SensorFrame& frame : reset.frames)
+    jumps += session.Add(frame).odometry_jump > 0.0 ? 1 : 0;
+  EXPECT_EQ(jumps, 1);
+  const auto poses = session.BestTrajectory();
+  EXPECT_LT(std::hypot(poses.back().pose.x - clean.back().pose.x,
+                       poses.back().pose.y - clean.back().pose.y),
+            0.3);
+}
+
+// Steps up to the limit are motion, as the log says.
+TEST(SlamSessionOdometry, StepsWithinTheLimitAreMotion) {
+  Drive drive = RoomDrive(20);
+  for (std::size_t i = 10; i < drive.frames.size(); ++i)
+    drive.frames[i].odometry.x += 0.9 * SlamSession::kOdometryJumpLimit;
+  InProcessBackend backend;
+  SlamSession session(Options(BetweenUpdates::kOdometry), backend);
+  for (const geometry::SensorFrame& frame : drive.frames)
+    EXPECT_EQ(session.Add(frame).odometry_jump, 0.0);
+  const auto poses = session.BestTrajectory();
+  EXPECT_GT(std::hypot(poses.back().pose.x, poses.back().pose.y),
+            0.8 * SlamSession::kOdometryJumpLimit);
+}
+
 }  // namespace
 }  // namespace dgmap::filter

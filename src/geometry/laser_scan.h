@@ -10,6 +10,11 @@
 
 namespace dgmap::geometry {
 
+// No laser on a robot doing 2D SLAM measures farther (long-range 2D scanners reach 80–300 m): a
+// longer reading is corrupt data whatever range_max the log declares, and is taken as no return.
+// Without this bound one such reading, kilometres out, would stretch the map to match.
+inline constexpr float kMaxPlausibleRange = 1000.0f;
+
 struct LaserScan {
   double stamp = 0.0;            // seconds (the log's clock)
   double angle_min = 0.0;        // angle of beam 0 in the laser frame, radians
@@ -23,10 +28,18 @@ struct LaserScan {
   std::size_t beam_count() const { return ranges.size(); }
   double beam_angle(std::size_t i) const { return angle_min + static_cast<double>(i) * angle_increment; }
 
-  // A reading is valid when it is finite, > 0, ≥ range_min and < range_max.
+  // A reading is valid when it is finite, > 0, ≥ range_min, < range_max and plausible.
   bool is_valid(std::size_t i) const {
     const float r = ranges[i];
-    return std::isfinite(r) && r > 0.0f && r >= range_min && r < range_max;
+    return std::isfinite(r) && r > 0.0f && r >= range_min && r < range_max &&
+           r <= kMaxPlausibleRange;
+  }
+  // Readings that would be valid but for kMaxPlausibleRange.
+  std::size_t implausible_count() const {
+    std::size_t count = 0;
+    for (const float r : ranges)
+      count += r > kMaxPlausibleRange && r < range_max && std::isfinite(r) ? 1 : 0;
+    return count;
   }
 };
 

@@ -33,7 +33,7 @@ void Cell::AddHit(double fx, double fy) {
 }
 
 void OccupancyGrid::AddHit(geometry::Point2 p) {
-  const double x = p.x * inverse_resolution_, y = p.y * inverse_resolution_;
+  const double x = ClampCell(p.x * inverse_resolution_), y = ClampCell(p.y * inverse_resolution_);
   const CellIndex c{FloorToInt(x), FloorToInt(y)};
   Mutable(c).AddHit(x - c.x, y - c.y);
 }
@@ -51,27 +51,33 @@ OccupancyGrid::OccupancyGrid(const GridOptions& options)
   assert(options.delta > 0.0);
 }
 
-void OccupancyGrid::EnsurePatchInTable(int px, int py) {
+bool OccupancyGrid::EnsurePatchInTable(int px, int py) {
   if (px >= origin_x_ && px < origin_x_ + width_ && py >= origin_y_ && py < origin_y_ + height_)
-    return;
+    return true;
   if (width_ == 0) {
     // The first patch: start a table of 8 × 8 patches (12.8 m at 5 cm) around it.
     origin_x_ = px - 4;
     origin_y_ = py - 4;
     width_ = height_ = 8;
     patches_.assign(static_cast<std::size_t>(width_) * height_, nullptr);
-    return;
+    return true;
   }
   // Grow by at least a quarter of the current size on the side that is left, so that a robot
-  // exploring outward triggers O(log) reallocations.
-  const int grow_x = std::max(width_ / 4, 4);
-  const int grow_y = std::max(height_ / 4, 4);
-  const int new_origin_x = px < origin_x_ ? px - grow_x : origin_x_;
-  const int new_origin_y = py < origin_y_ ? py - grow_y : origin_y_;
-  const int new_end_x = px >= origin_x_ + width_ ? px + 1 + grow_x : origin_x_ + width_;
-  const int new_end_y = py >= origin_y_ + height_ ? py + 1 + grow_y : origin_y_ + height_;
-  const int new_width = new_end_x - new_origin_x;
-  const int new_height = new_end_y - new_origin_y;
+  // exploring outward triggers O(log) reallocations; near the limit, by just what is needed.
+  // (Patch indexes are within ±2^25, so none of this overflows an int.)
+  int new_origin_x = 0, new_origin_y = 0, new_width = 0, new_height = 0;
+  for (const bool margin : {true, false}) {
+    const int grow_x = margin ? std::max(width_ / 4, 4) : 0;
+    const int grow_y = margin ? std::max(height_ / 4, 4) : 0;
+    new_origin_x = px < origin_x_ ? px - grow_x : origin_x_;
+    new_origin_y = py < origin_y_ ? py - grow_y : origin_y_;
+    const int new_end_x = px >= origin_x_ + width_ ? px + 1 + grow_x : origin_x_ + width_;
+    const int new_end_y = py >= origin_y_ + height_ ? py + 1 + grow_y : origin_y_ + height_;
+    new_width = new_end_x - new_origin_x;
+    new_height = new_end_y - new_origin_y;
+    if (static_cast<std::int64_t>(new_width) * new_height <= kMaxTablePatches) break;
+    if (!margin) return false;
+  }
   std::vector<std::shared_ptr<Patch>> grown(static_cast<std::size_t>(new_width) * new_height);
   for (int row = 0; row < height_; ++row) {
     for (int column = 0; column < width_; ++column) {
@@ -87,12 +93,16 @@ void OccupancyGrid::EnsurePatchInTable(int px, int py) {
   origin_y_ = new_origin_y;
   width_ = new_width;
   height_ = new_height;
+  return true;
 }
 
 Cell& OccupancyGrid::Mutable(CellIndex c) {
   const int px = c.x >> kPatchBits;
   const int py = c.y >> kPatchBits;
-  EnsurePatchInTable(px, py);
+  if (!EnsurePatchInTable(px, py)) {
+    ++dropped_writes_;
+    return scratch_;
+  }
   auto& patch = patches_[(py - origin_y_) * width_ + (px - origin_x_)];
   if (!patch) {
     patch = NewPatch();
@@ -125,7 +135,10 @@ const std::shared_ptr<const Patch> OccupancyGrid::SharedPatch(int px, int py) co
 }
 
 void OccupancyGrid::AdoptPatch(int px, int py, std::shared_ptr<const Patch> patch) {
-  EnsurePatchInTable(px, py);
+  if (!EnsurePatchInTable(px, py)) {
+    ++dropped_writes_;
+    return;
+  }
   // The adopted patch is shared from now on, so it is never written in place (see Mutable).
   patches_[(py - origin_y_) * width_ + (px - origin_x_)] =
       std::const_pointer_cast<Patch>(std::move(patch));

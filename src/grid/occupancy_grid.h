@@ -4,6 +4,7 @@
 // the first time a shared copy is written. A shared patch is never written, so any number of
 // threads may read grids that share patches without locks.
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <cstdint>
@@ -47,6 +48,15 @@ inline constexpr int kPatchBits = 5;
 inline constexpr int kPatchSize = 1 << kPatchBits;  // 32 × 32 cells, as in GMapping
 inline constexpr int kPatchMask = kPatchSize - 1;
 
+// The most patches one grid's table may span: 2^18 handles (4 MB), a square of 819 m at 5 cm
+// cells (1.6 km at 10 cm), beyond what a grid SLAM map of one building needs. A write that would
+// grow the table further (an endpoint far from the rest of the map: a corrupt reading) is dropped
+// and counted instead, so bad data cannot exhaust the memory or write a map file of gigabytes.
+inline constexpr std::int64_t kMaxTablePatches = std::int64_t{1} << 18;
+// Cell indexes are kept within ±2^30 (int range with room to spare): farther points are clamped
+// there, which lies outside every table the limit above allows, so their writes are dropped too.
+inline constexpr double kMaxCellIndex = 1073741824.0;
+
 struct Patch {
   std::array<Cell, kPatchSize * kPatchSize> cells{};
   Cell& at(int local_x, int local_y) { return cells[local_y * kPatchSize + local_x]; }
@@ -72,7 +82,8 @@ class OccupancyGrid {
 
   // Cell (i, j) covers [i·delta, (i+1)·delta) × [j·delta, (j+1)·delta).
   CellIndex WorldToCell(geometry::Point2 p) const {
-    return {FloorToInt(p.x * inverse_resolution_), FloorToInt(p.y * inverse_resolution_)};
+    return {FloorToInt(ClampCell(p.x * inverse_resolution_)),
+            FloorToInt(ClampCell(p.y * inverse_resolution_))};
   }
   geometry::Point2 CellCenter(CellIndex c) const {
     return {(c.x + 0.5) * resolution_, (c.y + 0.5) * resolution_};
@@ -91,8 +102,11 @@ class OccupancyGrid {
     return patches_[row * width_ + column].get();
   }
 
-  // A writable cell: grows the grid and clones a shared patch as needed.
+  // A writable cell: grows the grid and clones a shared patch as needed. Beyond the table limit
+  // (kMaxTablePatches) it is a scratch cell that nothing reads, and dropped_writes() counts it.
   Cell& Mutable(CellIndex c);
+  // Writes dropped at the table limit.
+  std::uint64_t dropped_writes() const { return dropped_writes_; }
   // Registers a hit at p in the cell that contains it, or a miss (a beam passed through).
   void AddHit(geometry::Point2 p);
   void AddMiss(CellIndex c) { Mutable(c).AddMiss(); }
@@ -118,12 +132,14 @@ class OccupancyGrid {
   void KnownBounds(CellIndex& min, CellIndex& max) const;
 
  private:
+  static double ClampCell(double v) { return std::clamp(v, -kMaxCellIndex, kMaxCellIndex); }
   // floor() without a libm call (x86-64's baseline has no SSE4.1 rounding instruction).
   static int FloorToInt(double v) {
     const int truncated = static_cast<int>(v);
     return truncated - (v < static_cast<double>(truncated) ? 1 : 0);
   }
-  void EnsurePatchInTable(int px, int py);
+  // Grows the table to hold patch (px, py); false when that would pass kMaxTablePatches.
+  bool EnsurePatchInTable(int px, int py);
 
   double resolution_;
   double inverse_resolution_;
@@ -133,6 +149,8 @@ class OccupancyGrid {
   int height_ = 0;
   // Patches are held as non-const; a patch whose use_count() > 1 is treated as immutable.
   std::vector<std::shared_ptr<Patch>> patches_;
+  std::uint64_t dropped_writes_ = 0;
+  Cell scratch_;  // the target of dropped writes
 };
 
 }  // namespace dgmap::grid

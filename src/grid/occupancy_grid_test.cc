@@ -106,6 +106,24 @@ TEST(OccupancyGrid, GrowsInEveryDirectionKeepingContent) {
   EXPECT_GT(max.y, 7000);
 }
 
+TEST(OccupancyGrid, WritesBeyondTheTableLimitAreDroppedAndCounted) {
+  OccupancyGrid grid(SmallGrid());  // 5 cm cells: the limit is a square of 819 m
+  grid.AddHit({0.01, 0.01});
+  grid.AddHit({600.0, -100.0});  // a big building's map: kept
+  EXPECT_EQ(grid.dropped_writes(), 0u);
+  ASSERT_NE(grid.Find(grid.WorldToCell({600.0, -100.0})), nullptr);
+  // The limit is on the table's area: a table 5 km long and 100 m wide would fit. Kilometres out
+  // in both directions, and at coordinates beyond the int range of cell indexes: dropped.
+  const geometry::Point2 far[] = {{5000.0, 5000.0}, {0.0, -1e7}, {1e300, -1e300}};
+  for (const geometry::Point2 p : far) grid.AddHit(p);
+  EXPECT_EQ(grid.dropped_writes(), 3u);
+  for (const geometry::Point2 p : far) EXPECT_EQ(grid.Find(grid.WorldToCell(p)), nullptr);
+  EXPECT_LE(static_cast<std::int64_t>(grid.width()) * grid.height(), kMaxTablePatches);
+  // What was there is untouched.
+  EXPECT_EQ(grid.Find({0, 0})->hits, 1);
+  EXPECT_EQ(grid.Find(grid.WorldToCell({600.0, -100.0}))->hits, 1);
+}
+
 TEST(PatchPool, NewPatchesAreEmptyOrCopiesAndBlocksAreReused) {
   std::shared_ptr<Patch> first = NewPatch();
   for (const Cell& cell : first->cells) ASSERT_EQ(cell.visits, 0);

@@ -15,8 +15,10 @@ using grid::Cell;
 using grid::CellIndex;
 using grid::OccupancyGrid;
 
-// floor() without a libm call (x86-64's baseline has no SSE4.1 rounding instruction).
+// floor() without a libm call (x86-64's baseline has no SSE4.1 rounding instruction), for cell
+// coordinates: clamped to the grid's index range, so that an absurd reading stays defined.
 inline int FloorToInt(double v) {
+  v = std::clamp(v, -grid::kMaxCellIndex, grid::kMaxCellIndex);
   const int truncated = static_cast<int>(v);
   return truncated - (v < static_cast<double>(truncated) ? 1 : 0);
 }
@@ -356,9 +358,13 @@ void IntegrateScanWithFreeSpace(OccupancyGrid& map, const Pose2& pose, const Pre
   const double s = std::sin(pose.theta);
   const Point2 origin = LaserOrigin(pose, scan);
   const CellIndex start = map.WorldToCell(origin);
+  // Rays stop after kMaxTraceCells, without an endpoint: at fine cells a long ray would take
+  // that many steps per beam, and the cells beyond lie off the largest grid's square anyway.
+  const double trace_limit = kMaxTraceCells * map.resolution();
   for (const PreparedScan::Beam& beam : scan.beams) {
     if (beam.range <= 0.0f) continue;  // invalid reading: no information
-    const double range = std::min<double>(beam.range, scan.usable_range);
+    const double range =
+        std::min({static_cast<double>(beam.range), scan.usable_range, trace_limit});
     const Point2 hit{origin.x + range * (c * beam.cos_angle - s * beam.sin_angle),
                      origin.y + range * (s * beam.cos_angle + c * beam.sin_angle)};
     const CellIndex end = map.WorldToCell(hit);
@@ -379,7 +385,7 @@ void IntegrateScanWithFreeSpace(OccupancyGrid& map, const Pose2& pose, const Pre
         y += step_y;
       }
     }
-    if (beam.registered) map.AddHit(hit);
+    if (beam.registered && beam.range < trace_limit) map.AddHit(hit);
   }
 }
 

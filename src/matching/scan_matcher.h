@@ -97,7 +97,10 @@ MatchResult MatchParticle(const grid::OccupancyGrid& map, const geometry::Pose2&
 // particle maps: hits only, no free-space rays).
 void IntegrateScan(grid::OccupancyGrid& map, const geometry::Pose2& pose, const PreparedScan& scan);
 
-// Registers the scan with free space along each beam (for the published map).
+// Registers the scan with free space along each beam (for the published map). A ray is traced for
+// at most kMaxTraceCells cells (819 m at 5 cm, 164 m at 1 cm: the side of the largest grid's
+// square); a reading beyond leaves no endpoint.
+inline constexpr int kMaxTraceCells = 1 << 14;
 void IntegrateScanWithFreeSpace(grid::OccupancyGrid& map, const geometry::Pose2& pose,
                                 const PreparedScan& scan);
 

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <limits>
 #include <numbers>
 #include <optional>
 #include <vector>
@@ -147,6 +148,31 @@ TEST(IntegrateScanWithFreeSpace, ClearsCellsAlongTheBeam) {
     EXPECT_TRUE(map.Find({x, 0})->free()) << x;
   }
   EXPECT_TRUE(map.Find({20, 0})->occupied());
+}
+
+// A log may declare any range_max (CARMEN PARAM lines, LaserScan messages with +inf); readings
+// beyond a kilometre are still corrupt data. They are no return: neither matched nor registered,
+// and no ray is traced for them, so they cannot stretch the maps.
+TEST(PrepareScan, ReadingsBeyondAKilometreAreNoReturn) {
+  LaserScan scan;
+  scan.angle_min = 0.0;
+  scan.angle_increment = 0.1;
+  scan.range_max = std::numeric_limits<double>::infinity();
+  scan.ranges = {5.0f, 999.0f, 1001.0f, 1e7f, 3e38f};
+  EXPECT_EQ(scan.implausible_count(), 3u);
+  const PreparedScan prepared = PrepareScan(scan, MatcherOptions{});
+  const bool used[] = {true, true, false, false, false};
+  for (int i = 0; i < 5; ++i) {
+    EXPECT_EQ(prepared.beams[i].matched, used[i]) << i;
+    EXPECT_EQ(prepared.beams[i].registered, used[i]) << i;
+  }
+  scan.ranges = {5.0f, 1e7f, 3e38f};
+  grid::OccupancyGrid map(grid::GridOptions{.delta = 0.05});
+  IntegrateScanWithFreeSpace(map, {0.0, 0.0, 0.0}, PrepareScan(scan, MatcherOptions{}));
+  EXPECT_EQ(map.dropped_writes(), 0u);
+  grid::CellIndex min, max;
+  map.KnownBounds(min, max);
+  EXPECT_LT(max.x - min.x, 1000);  // a few patches around the 5 m beam, not kilometres
 }
 
 }  // namespace

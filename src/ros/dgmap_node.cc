@@ -260,6 +260,8 @@ class DgmapNode {
     const StepReport report = bridge_.Add(input, *mount, *odometry);
     last_stamp_ = stamp;
     ++added_;
+    for (const std::string& warning : report.warnings)
+      ROS_WARN_THROTTLE(2.0, "dgmap_node: %s", warning.c_str());
     if (!report.processed) return;
     ++processed_;
     {

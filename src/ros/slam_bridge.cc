@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <numbers>
 
 #include "apps/backend_factory.h"
@@ -111,6 +112,19 @@ StepReport SlamBridge::Add(const ScanInput& input, const LaserMount& mount,
   report.processed = outcome.processed;
   report.resampled = outcome.resampled;
   report.neff = outcome.neff;
+  if (outcome.odometry_jump > 0.0) {
+    char line[200];
+    std::snprintf(line, sizeof line,
+                  "the odometry jumps %.6g m between two scans (stamp %.6f), more than %.0f m: "
+                  "taken as a reset, the robot did not move",
+                  outcome.odometry_jump, input.stamp, filter::SlamSession::kOdometryJumpLimit);
+    report.warnings.push_back(line);
+  }
+  if (outcome.implausible_ranges > 0) {
+    report.warnings.push_back(std::to_string(outcome.implausible_ranges) + " readings beyond " +
+                              std::to_string(static_cast<int>(geometry::kMaxPlausibleRange)) +
+                              " m taken as no return (stamp " + std::to_string(input.stamp) + ")");
+  }
   if (outcome.processed) {
     impl_->processed_scans.push_back(std::make_shared<const geometry::LaserScan>(std::move(scan)));
     const filter::ParticleFilter& filter = impl_->session->filter();

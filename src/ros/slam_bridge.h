@@ -62,6 +62,9 @@ struct StepReport {
   // map → odom from the best particle (processed scans only; unchanged otherwise).
   Pose2D map_to_odom;
   std::uint64_t processed_scans = 0;
+  // What the scan's data made the filter set aside (an odometry jump taken as a reset, readings
+  // beyond a kilometre taken as no return), one sentence each; usually none.
+  std::vector<std::string> warnings;
 };
 
 // A nav_msgs/OccupancyGrid's info and data: row-major, row 0 = min y, values −1 / 0 / 100.

@@ -212,6 +212,29 @@ TEST(SlamBridge, SnapshotsDoNotChangeAfterwards) {
   EXPECT_NE(BuildMap(*bridge.TakeMapSnapshot()).data, expected.data);
 }
 
+// A tf glitch (one odometry pose 5 km off) and a reading of 3 km: the node hears of both from the
+// step's report and goes on; the map stays the size of the room.
+TEST(SlamBridge, OdometryJumpsAndImplausibleReadingsAreReported) {
+  std::vector<NodeFrame> tour = NodeTour(60);
+  tour[30].odometry.x += 5000.0;
+  tour[40].input.range_max = 1e9f;
+  tour[40].input.ranges[7] = 3000.0f;
+  SlamBridge bridge({{"particles", "8", "test"}});
+  std::vector<std::string> warnings;
+  for (const NodeFrame& frame : tour) {
+    const StepReport report = bridge.Add(frame.input, {}, frame.odometry);
+    warnings.insert(warnings.end(), report.warnings.begin(), report.warnings.end());
+  }
+  ASSERT_EQ(warnings.size(), 3u);  // into the bad pose, back out of it, the reading
+  EXPECT_NE(warnings[0].find("the odometry jumps 4999.9 m between two scans (stamp 3.000000)"),
+            std::string::npos)
+      << warnings[0];
+  EXPECT_NE(warnings[2].find("1 readings beyond 1000 m"), std::string::npos) << warnings[2];
+  const MapMessage map = BuildMap(*bridge.TakeMapSnapshot());
+  EXPECT_LT(map.width * map.resolution, 50.0);
+  EXPECT_LT(map.height * map.resolution, 50.0);
+}
+
 // An upside-down laser lists its beams mirrored; with upside_down set the filter must see the
 // same scans as from the normal laser.
 TEST(SlamBridge, UpsideDownLaserGivesTheSameTrajectory) {
