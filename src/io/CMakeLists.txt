@@ -57,8 +57,14 @@ if(DGMAP_IO_HAS_BAG)
   add_library(dgmap_io_rosbag_access OBJECT rosbag_access.cc)
   set_target_properties(dgmap_io_rosbag_access PROPERTIES CXX_STANDARD 17 CXX_STANDARD_REQUIRED ON)
   target_link_libraries(dgmap_io_rosbag_access PRIVATE dgmap::ros_bag dgmap_warnings)
-  target_sources(dgmap_io PRIVATE bag_reader.cc $<TARGET_OBJECTS:dgmap_io_rosbag_access>)
-  target_link_libraries(dgmap_io PRIVATE dgmap::ros_bag)
+  # bag_structure.cc decompresses chunks itself (see bag_structure.h), as rosbag does: bz2 and
+  # ROS's lz4 framing (roslz4, which rosbag_storage depends on).
+  find_package(BZip2 REQUIRED)
+  find_library(DGMAP_ROSLZ4_LIBRARY roslz4 REQUIRED)
+  find_path(DGMAP_ROSLZ4_INCLUDE_DIR roslz4/lz4s.h REQUIRED)
+  target_sources(dgmap_io PRIVATE bag_reader.cc bag_structure.cc $<TARGET_OBJECTS:dgmap_io_rosbag_access>)
+  target_include_directories(dgmap_io SYSTEM PRIVATE ${DGMAP_ROSLZ4_INCLUDE_DIR})
+  target_link_libraries(dgmap_io PRIVATE dgmap::ros_bag BZip2::BZip2 ${DGMAP_ROSLZ4_LIBRARY})
 else()
   target_sources(dgmap_io PRIVATE bag_reader_unavailable.cc)
 endif()
@@ -69,6 +75,7 @@ set(DGMAP_IO_TEST_SOURCES
   carmen_writer_test.cc
   log_reader_test.cc
   map_writer_test.cc
+  mutated_input_test.cc
   odometry_interpolation_test.cc)
 if(DGMAP_IO_HAS_BAG)
   # The bag tests write their small bags with rosbag_storage, built as C++17 like rosbag_access.

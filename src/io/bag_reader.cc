@@ -11,6 +11,7 @@
 #include <string>
 #include <vector>
 
+#include "io/bag_structure.h"
 #include "io/odometry_interpolation.h"
 #include "io/rosbag_access.h"
 
@@ -341,6 +342,7 @@ Log ReadBag(const std::filesystem::path& path, const BagOptions& options, ReadRe
   ReadReport local_report;
   const std::string path_text = path.string();
   try {
+    CheckBagStructure(path);  // before rosbag, which crashes on some damage instead of throwing
     BagReader reader(path_text, options, report != nullptr ? *report : local_report);
     return reader.Read();
   } catch (const InputError&) {

@@ -8,6 +8,10 @@
 #include <sensor_msgs/LaserScan.h>
 #include <tf2_msgs/TFMessage.h>
 
+#include <cstdint>
+#include <cstring>
+#include <vector>
+
 namespace dgmap::io::rosbag_access {
 namespace {
 
@@ -15,14 +19,83 @@ Time FromRos(const ros::Time& time) { return {time.sec, time.nsec}; }
 
 Quaternion FromRos(const geometry_msgs::Quaternion& q) { return {q.x, q.y, q.z, q.w}; }
 
+// Walks a message's serialized bytes far enough to check its variable-length fields: ROS's
+// deserializer resizes a string or array to the length the bytes declare before it checks that
+// they hold that much, so a damaged length of 2^30 makes it allocate and clear gigabytes.
+class SerializedCheck {
+ public:
+  SerializedCheck(const std::vector<std::uint8_t>& bytes, const rosbag::MessageInstance& instance)
+      : bytes_(bytes), instance_(instance) {}
+
+  void Skip(std::size_t count) {
+    if (count > bytes_.size() - offset_) Fail("is cut off");
+    offset_ += count;
+  }
+  std::uint32_t Length() {
+    Skip(4);
+    std::uint32_t length;
+    std::memcpy(&length, bytes_.data() + offset_ - 4, 4);
+    return length;
+  }
+  // A string, or an array of `element` bytes per element.
+  void Variable(std::size_t element) {
+    const std::uint32_t length = Length();
+    if (length > (bytes_.size() - offset_) / element)
+      Fail("declares " + std::to_string(length) + " elements of a field in " +
+           std::to_string(bytes_.size() - offset_) + " bytes");
+    offset_ += length * element;
+  }
+  void Header() {
+    Skip(12);     // seq, stamp
+    Variable(1);  // frame_id
+  }
+
+ private:
+  [[noreturn]] void Fail(const std::string& what) const {
+    throw BagAccessError("topic '" + instance_.getTopic() + "': a " + instance_.getDataType() +
+                         " message at " + std::to_string(instance_.getTime().toSec()) + " s " +
+                         what + " (corrupt bag?)");
+  }
+  const std::vector<std::uint8_t>& bytes_;
+  const rosbag::MessageInstance& instance_;
+  std::size_t offset_ = 0;
+};
+
+void CheckSerialized(const sensor_msgs::LaserScan*, SerializedCheck& check) {
+  check.Header();
+  check.Skip(7 * 4);  // angle_min … range_max
+  check.Variable(4);  // ranges
+  check.Variable(4);  // intensities
+}
+void CheckSerialized(const nav_msgs::Odometry*, SerializedCheck& check) {
+  check.Header();
+  check.Variable(1);  // child_frame_id; the rest is fixed-size and checked by the deserializer
+}
+void CheckSerialized(const tf2_msgs::TFMessage*, SerializedCheck& check) {
+  const std::uint32_t count = check.Length();
+  for (std::uint32_t i = 0; i < count; ++i) {
+    check.Header();
+    check.Variable(1);  // child_frame_id
+    check.Skip(7 * 8);  // translation, rotation
+  }
+}
+
+// The message, deserialized from its bytes once their lengths are checked.
 template <typename Message>
 boost::shared_ptr<Message> Instantiate(const rosbag::MessageInstance& instance) {
-  boost::shared_ptr<Message> message = instance.instantiate<Message>();
-  if (!message) {
+  if (!instance.isType<Message>()) {
     throw BagAccessError("topic '" + instance.getTopic() + "': message of type " +
                          instance.getDataType() + " (md5 " + instance.getMD5Sum() +
                          ") cannot be read as " + ros::message_traits::DataType<Message>::value());
   }
+  std::vector<std::uint8_t> bytes(instance.size());
+  ros::serialization::OStream out(bytes.data(), static_cast<std::uint32_t>(bytes.size()));
+  instance.write(out);
+  SerializedCheck check(bytes, instance);
+  CheckSerialized(static_cast<const Message*>(nullptr), check);
+  auto message = boost::make_shared<Message>();
+  ros::serialization::IStream in(bytes.data(), static_cast<std::uint32_t>(bytes.size()));
+  ros::serialization::deserialize(in, *message);
   return message;
 }
 
