@@ -153,10 +153,14 @@ TEST(DgmapRunCommand, CorruptOdometryAndRangesAreReportedAndSetAside) {
   }
   ASSERT_EQ(RunDgmap(work, "corrupt.clf", "out", ""), 0) << ReadFile(work / "out.err");
   const std::string err = ReadFile(work / "out.err");
-  EXPECT_NE(err.find("warning: scan 4 (stamp 5.000000): the odometry jumps 1e+06 m"),
-            std::string::npos)
+  EXPECT_NE(
+      err.find("warning: scan 4: the odometry jumps 1e+06 m between two scans (stamp 5.000000)"),
+      std::string::npos)
       << err;
-  EXPECT_NE(err.find("warning: scan 5 (stamp 6.000000)"), std::string::npos) << err;
+  EXPECT_NE(
+      err.find("warning: scan 5: the odometry jumps 1e+06 m between two scans (stamp 6.000000)"),
+      std::string::npos)
+      << err;
   EXPECT_NE(err.find("warning: 1 readings beyond 1000 m"), std::string::npos) << err;
   const auto stats = nlohmann::json::parse(ReadFile(work / "out" / "stats.json"));
   ASSERT_EQ(stats["odometry_jumps"].size(), 2u);

@@ -5,7 +5,6 @@
 #include <atomic>
 #include <chrono>
 #include <csignal>
-#include <cstdio>
 #include <fstream>
 
 #include <nlohmann/json.hpp>
@@ -107,14 +106,9 @@ RunSummary RunSlam(const RunRequest& request) {
       if (outcome.odometry_jump > 0.0) {
         odometry_jumps.push_back(
             {{"scan", i}, {"stamp", log.frames[i].scan.stamp}, {"metres", outcome.odometry_jump}});
-        char line[200];
-        std::snprintf(
-            line, sizeof line,
-            "scan %zu (stamp %.6f): the odometry jumps %.6g m from the previous scan, more "
-            "than %.0f m: taken as a reset, the robot did not move",
-            i, log.frames[i].scan.stamp, outcome.odometry_jump,
-            filter::SlamSession::kOdometryJumpLimit);
-        summary.warnings.push_back(line);
+        summary.warnings.push_back("scan " + std::to_string(i) + ": " +
+                                   filter::SlamSession::OdometryJumpWarning(
+                                       outcome.odometry_jump, log.frames[i].scan.stamp));
       }
       implausible_ranges += outcome.implausible_ranges;
       if (outcome.processed) {

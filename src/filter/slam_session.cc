@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cassert>
 #include <cmath>
+#include <cstdio>
 #include <optional>
 
 namespace dgmap::filter {
@@ -11,16 +12,15 @@ SlamSession::SlamSession(const SlamOptions& options, MatchingBackend& backend) :
 
 StepOutcome SlamSession::Add(const geometry::SensorFrame& input) {
   // The odometry the filter and the outputs see: the input's, re-anchored after every jump.
-  const geometry::Pose2 odometry = Reanchored(input.odometry);
-  const double jump = jump_;
+  const Reanchoring odometry = Reanchor(input.odometry);
   std::optional<geometry::SensorFrame> reanchored;
-  if (odometry != input.odometry) {
+  if (odometry.pose != input.odometry) {
     reanchored.emplace(input);
-    reanchored->odometry = odometry;
+    reanchored->odometry = odometry.pose;
   }
   const geometry::SensorFrame& frame = reanchored ? *reanchored : input;
   StepOutcome outcome = filter_.ProcessScan(frame);
-  outcome.odometry_jump = jump;
+  outcome.odometry_jump = odometry.jump;
   outcome.implausible_ranges = frame.scan.implausible_count();
   stamps_.push_back(frame.scan.stamp);
   odometry_.push_back(frame.odometry);
@@ -33,23 +33,30 @@ StepOutcome SlamSession::Add(const geometry::SensorFrame& input) {
   return outcome;
 }
 
-geometry::Pose2 SlamSession::Reanchored(const geometry::Pose2& raw) {
-  jump_ = 0.0;
-  if (last_raw_odometry_) {
-    const double step = std::hypot(raw.x - last_raw_odometry_->x, raw.y - last_raw_odometry_->y);
+SlamSession::Reanchoring SlamSession::Reanchor(const geometry::Pose2& raw) {
+  const std::optional<geometry::Pose2> previous = last_raw_odometry_;
+  last_raw_odometry_ = raw;
+  if (previous) {
+    const double step = std::hypot(raw.x - previous->x, raw.y - previous->y);
     // Also catches the non-finite step of a sample at ±1e308.
     if (!(step <= kOdometryJumpLimit)) {
-      jump_ = step;
-      last_raw_odometry_ = raw;
       // From here on offset ⊕ raw continues from the last frame's pose, as if it had not moved.
       // This frame gets that pose exactly (offset ⊕ raw would round at a raw value like 1e308).
       odometry_offset_ = geometry::Compose(odometry_.back(), geometry::Inverse(raw));
-      return odometry_.back();
+      return {odometry_.back(), step};
     }
   }
-  last_raw_odometry_ = raw;
-  if (odometry_offset_ == geometry::Pose2{}) return raw;
-  return geometry::Compose(odometry_offset_, raw);
+  if (odometry_offset_ == geometry::Pose2{}) return {raw, 0.0};
+  return {geometry::Compose(odometry_offset_, raw), 0.0};
+}
+
+std::string SlamSession::OdometryJumpWarning(double metres, double stamp) {
+  char line[200];
+  std::snprintf(line, sizeof line,
+                "the odometry jumps %.6g m between two scans (stamp %.6f), more than %.0f m: taken "
+                "as a reset, the robot did not move",
+                metres, stamp, kOdometryJumpLimit);
+  return line;
 }
 
 namespace {

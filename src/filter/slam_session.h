@@ -4,6 +4,7 @@
 
 #include <cstdint>
 #include <optional>
+#include <string>
 #include <vector>
 
 #include "filter/particle_filter.h"
@@ -30,6 +31,8 @@ class SlamSession {
   // every particle's map to match and runs out of memory). 20 m between two scans is no motion a
   // robot makes, so here the step is dropped instead.
   static constexpr double kOdometryJumpLimit = 20.0;
+  // What a front end tells its user of StepOutcome::odometry_jump.
+  static std::string OdometryJumpWarning(double metres, double stamp);
 
   const ParticleFilter& filter() const { return filter_; }
   std::uint64_t frames() const { return odometry_.size(); }
@@ -54,13 +57,16 @@ class SlamSession {
   void MatchBetweenUpdates(const std::vector<TrajectoryPoint>& corrected,
                            std::vector<StampedFramePose>& poses) const;
 
-  // The input odometry re-anchored after jumps (see Add); sets jump_ to the dropped step or 0.
-  geometry::Pose2 Reanchored(const geometry::Pose2& raw);
+  // The input odometry re-anchored after jumps (see Add), and the step dropped as a jump or 0.
+  struct Reanchoring {
+    geometry::Pose2 pose;
+    double jump = 0.0;
+  };
+  Reanchoring Reanchor(const geometry::Pose2& raw);
 
   ParticleFilter filter_;
   std::optional<geometry::Pose2> last_raw_odometry_;
   geometry::Pose2 odometry_offset_;  // identity until the first jump
-  double jump_ = 0.0;
   std::vector<double> stamps_;
   std::vector<geometry::Pose2> odometry_;
   std::vector<geometry::LaserScan> processed_scans_;  // in processing order

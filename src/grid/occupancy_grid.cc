@@ -33,8 +33,9 @@ void Cell::AddHit(double fx, double fy) {
 }
 
 void OccupancyGrid::AddHit(geometry::Point2 p) {
-  const double x = ClampCell(p.x * inverse_resolution_), y = ClampCell(p.y * inverse_resolution_);
-  const CellIndex c{FloorToInt(x), FloorToInt(y)};
+  const double x = std::clamp(p.x * inverse_resolution_, -kMaxCellIndex, kMaxCellIndex);
+  const double y = std::clamp(p.y * inverse_resolution_, -kMaxCellIndex, kMaxCellIndex);
+  const CellIndex c{CellFloor(x), CellFloor(y)};
   Mutable(c).AddHit(x - c.x, y - c.y);
 }
 

@@ -57,6 +57,14 @@ inline constexpr std::int64_t kMaxTablePatches = std::int64_t{1} << 18;
 // there, which lies outside every table the limit above allows, so their writes are dropped too.
 inline constexpr double kMaxCellIndex = 1073741824.0;
 
+// The cell index of a coordinate in cell units: floor() without a libm call (x86-64's baseline has
+// no SSE4.1 rounding instruction), clamped to ±kMaxCellIndex so that an absurd value stays defined.
+inline int CellFloor(double v) {
+  v = std::clamp(v, -kMaxCellIndex, kMaxCellIndex);
+  const int truncated = static_cast<int>(v);
+  return truncated - (v < static_cast<double>(truncated) ? 1 : 0);
+}
+
 struct Patch {
   std::array<Cell, kPatchSize * kPatchSize> cells{};
   Cell& at(int local_x, int local_y) { return cells[local_y * kPatchSize + local_x]; }
@@ -82,8 +90,7 @@ class OccupancyGrid {
 
   // Cell (i, j) covers [i·delta, (i+1)·delta) × [j·delta, (j+1)·delta).
   CellIndex WorldToCell(geometry::Point2 p) const {
-    return {FloorToInt(ClampCell(p.x * inverse_resolution_)),
-            FloorToInt(ClampCell(p.y * inverse_resolution_))};
+    return {CellFloor(p.x * inverse_resolution_), CellFloor(p.y * inverse_resolution_)};
   }
   geometry::Point2 CellCenter(CellIndex c) const {
     return {(c.x + 0.5) * resolution_, (c.y + 0.5) * resolution_};
@@ -132,12 +139,6 @@ class OccupancyGrid {
   void KnownBounds(CellIndex& min, CellIndex& max) const;
 
  private:
-  static double ClampCell(double v) { return std::clamp(v, -kMaxCellIndex, kMaxCellIndex); }
-  // floor() without a libm call (x86-64's baseline has no SSE4.1 rounding instruction).
-  static int FloorToInt(double v) {
-    const int truncated = static_cast<int>(v);
-    return truncated - (v < static_cast<double>(truncated) ? 1 : 0);
-  }
   // Grows the table to hold patch (px, py); false when that would pass kMaxTablePatches.
   bool EnsurePatchInTable(int px, int py);
 

@@ -15,14 +15,6 @@ using grid::Cell;
 using grid::CellIndex;
 using grid::OccupancyGrid;
 
-// floor() without a libm call (x86-64's baseline has no SSE4.1 rounding instruction), for cell
-// coordinates: clamped to the grid's index range, so that an absurd reading stays defined.
-inline int FloorToInt(double v) {
-  v = std::clamp(v, -grid::kMaxCellIndex, grid::kMaxCellIndex);
-  const int truncated = static_cast<int>(v);
-  return truncated - (v < static_cast<double>(truncated) ? 1 : 0);
-}
-
 // exp(-a) for a ≥ 0. Score arguments are small (d² / sigma with d under two cells: at most 0.4 with
 // the defaults), where a table with linear interpolation is within 2e-9 of exp and much cheaper
 // than a libm call in this latency-bound loop; larger arguments take std::exp.
@@ -141,7 +133,7 @@ void ForEachMatchedBeam(const OccupancyGrid& map, const Pose2& pose, const Prepa
     const double range = beam.range * inverse_resolution;
     const double ex = ox + range * dx;
     const double ey = oy + range * dy;
-    const CellIndex hit{FloorToInt(ex), FloorToInt(ey)};
+    const CellIndex hit{grid::CellFloor(ex), grid::CellFloor(ey)};
     // The neighbour cell one step back towards the laser: each component of √2·direction rounded,
     // so (−1, 0) for a beam along +x and (−1, −1) along the diagonal.
     int free_dx = 0, free_dy = 0;
@@ -266,9 +258,13 @@ void ImprovedProposal(const OccupancyGrid& map, const PreparedScan& scan,
                       MatchResult& result) {
   const Pose2 optimum = result.pose;
   const int linear_count =
-      options.llsamplestep > 0 ? FloorToInt(options.llsamplerange / options.llsamplestep + 1e-9) : 0;
+      options.llsamplestep > 0
+          ? grid::CellFloor(options.llsamplerange / options.llsamplestep + 1e-9)
+          : 0;
   const int angular_count =
-      options.lasamplestep > 0 ? FloorToInt(options.lasamplerange / options.lasamplestep + 1e-9) : 0;
+      options.lasamplestep > 0
+          ? grid::CellFloor(options.lasamplerange / options.lasamplestep + 1e-9)
+          : 0;
   struct Sample {
     double dx, dy, dtheta, log_likelihood;
   };

@@ -3,7 +3,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstdio>
 #include <numbers>
 
 #include "apps/backend_factory.h"
@@ -113,12 +112,8 @@ StepReport SlamBridge::Add(const ScanInput& input, const LaserMount& mount,
   report.resampled = outcome.resampled;
   report.neff = outcome.neff;
   if (outcome.odometry_jump > 0.0) {
-    char line[200];
-    std::snprintf(line, sizeof line,
-                  "the odometry jumps %.6g m between two scans (stamp %.6f), more than %.0f m: "
-                  "taken as a reset, the robot did not move",
-                  outcome.odometry_jump, input.stamp, filter::SlamSession::kOdometryJumpLimit);
-    report.warnings.push_back(line);
+    report.warnings.push_back(
+        filter::SlamSession::OdometryJumpWarning(outcome.odometry_jump, input.stamp));
   }
   if (outcome.implausible_ranges > 0) {
     report.warnings.push_back(std::to_string(outcome.implausible_ranges) + " readings beyond " +
