@@ -7,7 +7,6 @@
 #include <cstring>
 #include <fstream>
 #include <map>
-#include <optional>
 #include <set>
 #include <string>
 #include <string_view>
@@ -65,7 +64,7 @@ class Checker {
       position = RecordEnd(position);
     }
     struct ChunkInfo {
-      std::uint64_t at, chunk_pos;
+      std::uint64_t chunk_pos;
       std::size_t connections;
     };
     std::vector<ChunkInfo> infos;
@@ -77,13 +76,11 @@ class Checker {
       // rosbag reads count (connection, messages) pairs right after the data length, whatever
       // the data length says.
       const std::uint64_t pairs_at = DataStart(at);
-      Require(pairs_at + 8ull * count <= size_, at,
-              "the chunk info's connection list runs past the end of the file");
       const std::string pairs = Bytes(pairs_at, 8ull * count, "a chunk info's connection list");
       std::set<std::uint32_t> ids;
       for (std::uint32_t k = 0; k < count; ++k)
         ids.insert(Decode<std::uint32_t>(std::string_view(pairs).substr(8 * k, 4)));
-      infos.push_back({at, Field<std::uint64_t>(fields, "chunk_pos", at), ids.size()});
+      infos.push_back({Field<std::uint64_t>(fields, "chunk_pos", at), ids.size()});
       position = pairs_at + 8ull * count;
     }
     for (const ChunkInfo& info : infos) CheckChunk(info.chunk_pos, info.connections);
@@ -215,8 +212,6 @@ class Checker {
               "expected an index record after the chunk");
       const auto count = Field<std::uint32_t>(fields, "count", position);
       const std::uint64_t entries_at = DataStart(position);
-      Require(entries_at + 12ull * count <= size_, position,
-              "the index record runs past the end of the file");
       const std::string entries = Bytes(entries_at, 12ull * count, "an index record");
       for (std::uint32_t k = 0; k < count; ++k) {
         const auto entry = Decode<std::uint32_t>(std::string_view(entries).substr(12 * k + 8, 4));
