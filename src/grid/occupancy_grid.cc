@@ -61,6 +61,7 @@ bool OccupancyGrid::EnsurePatchInTable(int px, int py) {
     origin_y_ = py - 4;
     width_ = height_ = 8;
     patches_.assign(static_cast<std::size_t>(width_) * height_, nullptr);
+    addresses_.assign(patches_.size(), 0);
     return true;
   }
   // Grow by at least a quarter of the current size on the side that is left, so that a robot
@@ -80,16 +81,19 @@ bool OccupancyGrid::EnsurePatchInTable(int px, int py) {
     if (!margin) return false;
   }
   std::vector<std::shared_ptr<Patch>> grown(static_cast<std::size_t>(new_width) * new_height);
+  std::vector<std::uintptr_t> grown_addresses(grown.size(), 0);
   for (int row = 0; row < height_; ++row) {
     for (int column = 0; column < width_; ++column) {
       auto& patch = patches_[row * width_ + column];
       if (!patch) continue;
       const int x = origin_x_ + column - new_origin_x;
       const int y = origin_y_ + row - new_origin_y;
+      grown_addresses[y * new_width + x] = addresses_[row * width_ + column];
       grown[y * new_width + x] = std::move(patch);
     }
   }
   patches_ = std::move(grown);
+  addresses_ = std::move(grown_addresses);
   origin_x_ = new_origin_x;
   origin_y_ = new_origin_y;
   width_ = new_width;
@@ -104,11 +108,12 @@ Cell& OccupancyGrid::Mutable(CellIndex c) {
     ++dropped_writes_;
     return scratch_;
   }
-  auto& patch = patches_[(py - origin_y_) * width_ + (px - origin_x_)];
+  const std::size_t index = static_cast<std::size_t>(py - origin_y_) * width_ + (px - origin_x_);
+  auto& patch = patches_[index];
   if (!patch) {
-    patch = NewPatch();
+    SetPatch(index, NewPatch());
   } else if (patch.use_count() > 1) {
-    patch = NewPatch(*patch);  // copy-on-write: the shared original stays untouched
+    SetPatch(index, NewPatch(*patch));  // copy-on-write: the shared original stays untouched
   } else {
     // Sole owner: pairs with the release in the other owner's reference drop, so its last reads of
     // this patch happen before our writes.
@@ -141,8 +146,13 @@ void OccupancyGrid::AdoptPatch(int px, int py, std::shared_ptr<const Patch> patc
     return;
   }
   // The adopted patch is shared from now on, so it is never written in place (see Mutable).
-  patches_[(py - origin_y_) * width_ + (px - origin_x_)] =
-      std::const_pointer_cast<Patch>(std::move(patch));
+  SetPatch(static_cast<std::size_t>(py - origin_y_) * width_ + (px - origin_x_),
+           std::const_pointer_cast<Patch>(std::move(patch)));
+}
+
+void OccupancyGrid::SetPatch(std::size_t index, std::shared_ptr<Patch> patch) {
+  addresses_[index] = reinterpret_cast<std::uintptr_t>(patch.get());
+  patches_[index] = std::move(patch);
 }
 
 void OccupancyGrid::KnownBounds(CellIndex& min, CellIndex& max) const {

@@ -1,10 +1,14 @@
 #include "matching/scan_matcher.h"
 
 #include <algorithm>
+#include <bit>
 #include <cassert>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 #include <numbers>
+
+#include "matching/beam_kernel.h"
 
 namespace dgmap::matching {
 namespace {
@@ -114,9 +118,10 @@ class KernelSearch {
   bool free_cell_check_;
 };
 
-// Calls visit(squared_distance_in_metres_or_negative) for every matched beam at `pose`.
+// Calls visit(squared_distance_in_metres_or_negative) for every matched beam at `pose`, one beam
+// at a time (the free-cell check and windows wider than the vector kernel's).
 template <typename Visit>
-void ForEachMatchedBeam(const OccupancyGrid& map, const Pose2& pose, const PreparedScan& scan,
+void ForEachMatchedBeamScalar(const OccupancyGrid& map, const Pose2& pose, const PreparedScan& scan,
                         const MatcherOptions& options, Visit&& visit) {
   const double c = std::cos(pose.theta);
   const double s = std::sin(pose.theta);
@@ -146,6 +151,116 @@ void ForEachMatchedBeam(const OccupancyGrid& map, const Pose2& pose, const Prepa
   }
 }
 
+// The beam loop of one scan match: everything that does not change between the poses the hill
+// climber tries is kept. Per heading, the beam endpoints relative to the laser (the four
+// translations of a step share their heading, and a heading the climber moves to was a candidate
+// before); per pose, the nearest-cell search runs several beams per instruction
+// (detail::NearestSquaredBatch), and only beams whose window leaves the endpoint's patch are
+// searched one by one. The arithmetic is the scalar loop's, in the same order: the same bits.
+class BeamEvaluator {
+ public:
+  BeamEvaluator(const OccupancyGrid& map, const PreparedScan& scan, const MatcherOptions& options)
+      : map_(map), scan_(scan), options_(options),
+        vector_(!options.freeCellCheck && options.kernelSize >= 0 &&
+                options.kernelSize <= detail::kMaxVectorKernel) {
+    if (!vector_) return;
+    for (const PreparedScan::Beam& beam : scan.beams)
+      if (beam.matched) matched_.push_back(&beam);
+    squared_.resize(matched_.size());
+  }
+
+  // Calls visit(squared_distance_in_metres_or_negative) for every matched beam at `pose`.
+  template <typename Visit>
+  void ForEachMatchedBeam(const Pose2& pose, Visit&& visit) {
+    if (!vector_) return ForEachMatchedBeamScalar(map_, pose, scan_, options_, visit);
+    const Point2 origin = LaserOrigin(pose, scan_);
+    const double inverse_resolution = 1.0 / map_.resolution();
+    const double squared_resolution = map_.resolution() * map_.resolution();
+    const double ox = origin.x * inverse_resolution, oy = origin.y * inverse_resolution;
+    const Heading& heading = EndpointsAt(pose.theta);
+    const detail::EndpointBatch batch{heading.x.data(), heading.y.data(), matched_.size(), ox, oy};
+    detail::NearestSquaredBatch(map_, options_.kernelSize, batch, squared_.data());
+    const KernelSearch search(map_, options_.kernelSize, false);
+    for (std::size_t i = 0; i < squared_.size(); ++i) {
+      double d2 = squared_[i];
+      if (d2 == detail::kWindowLeavesPatch) {
+        const double ex = ox + heading.x[i], ey = oy + heading.y[i];
+        d2 = search.NearestSquared(ex, ey, {grid::CellFloor(ex), grid::CellFloor(ey)}, 0, 0);
+      }
+      visit(d2 < 0.0 ? d2 : d2 * squared_resolution);
+    }
+  }
+
+ private:
+  struct Heading {
+    std::uint64_t theta_bits = 0;
+    std::vector<double> x, y;  // range · direction in cell units, per matched beam
+  };
+
+  // The endpoints at heading theta, from the last few headings seen or computed now.
+  const Heading& EndpointsAt(double theta) {
+    const std::uint64_t bits = std::bit_cast<std::uint64_t>(theta);
+    for (int k = 0; k < filled_; ++k)
+      if (headings_[k].theta_bits == bits) return headings_[k];
+    Heading& heading = headings_[next_];
+    next_ = (next_ + 1) % static_cast<int>(headings_.size());
+    filled_ = std::min(filled_ + 1, static_cast<int>(headings_.size()));
+    heading.theta_bits = bits;
+    heading.x.resize(matched_.size());
+    heading.y.resize(matched_.size());
+    const double c = std::cos(theta);
+    const double s = std::sin(theta);
+    const double inverse_resolution = 1.0 / map_.resolution();
+    for (std::size_t i = 0; i < matched_.size(); ++i) {
+      const PreparedScan::Beam& beam = *matched_[i];
+      const double dx = c * beam.cos_angle - s * beam.sin_angle;
+      const double dy = s * beam.cos_angle + c * beam.sin_angle;
+      const double range = beam.range * inverse_resolution;
+      heading.x[i] = range * dx;
+      heading.y[i] = range * dy;
+    }
+    return heading;
+  }
+
+  const OccupancyGrid& map_;
+  const PreparedScan& scan_;
+  const MatcherOptions& options_;
+  bool vector_;
+  std::vector<const PreparedScan::Beam*> matched_;
+  // A step's own heading and its two rotations.
+  std::array<Heading, 3> headings_;
+  int filled_ = 0;
+  int next_ = 0;
+  std::vector<double> squared_;
+};
+
+double ScoreWith(BeamEvaluator& evaluator, const Pose2& pose, const MatcherOptions& options) {
+  double score = 0.0;
+  const double inverse_sigma = 1.0 / options.sigma;
+  evaluator.ForEachMatchedBeam(pose, [&](double d2) {
+    if (d2 >= 0.0) score += ExpNegative(d2 * inverse_sigma);
+  });
+  return score;
+}
+
+LikelihoodAndScore LikelihoodWith(BeamEvaluator& evaluator, const Pose2& pose,
+                                  const MatcherOptions& options) {
+  LikelihoodAndScore result;
+  const double inverse_sigma = 1.0 / options.sigma;
+  const double inverse_lsigma = 1.0 / options.lsigma;
+  const double miss = -0.5 * inverse_lsigma;  // GMapping's null likelihood for an unmatched beam
+  evaluator.ForEachMatchedBeam(pose, [&](double d2) {
+    if (d2 >= 0.0) {
+      result.score += ExpNegative(d2 * inverse_sigma);
+      result.log_likelihood -= d2 * inverse_lsigma;
+      ++result.matched_beams;
+    } else {
+      result.log_likelihood += miss;
+    }
+  });
+  return result;
+}
+
 }  // namespace
 
 PreparedScan PrepareScan(const geometry::LaserScan& scan, const MatcherOptions& options) {
@@ -172,37 +287,22 @@ PreparedScan PrepareScan(const geometry::LaserScan& scan, const MatcherOptions& 
 
 double Score(const OccupancyGrid& map, const Pose2& pose, const PreparedScan& scan,
              const MatcherOptions& options) {
-  double score = 0.0;
-  const double inverse_sigma = 1.0 / options.sigma;
-  ForEachMatchedBeam(map, pose, scan, options, [&](double d2) {
-    if (d2 >= 0.0) score += ExpNegative(d2 * inverse_sigma);
-  });
-  return score;
+  BeamEvaluator evaluator(map, scan, options);
+  return ScoreWith(evaluator, pose, options);
 }
 
 LikelihoodAndScore Likelihood(const OccupancyGrid& map, const Pose2& pose, const PreparedScan& scan,
                               const MatcherOptions& options) {
-  LikelihoodAndScore result;
-  const double inverse_sigma = 1.0 / options.sigma;
-  const double inverse_lsigma = 1.0 / options.lsigma;
-  const double miss = -0.5 * inverse_lsigma;  // GMapping's null likelihood for an unmatched beam
-  ForEachMatchedBeam(map, pose, scan, options, [&](double d2) {
-    if (d2 >= 0.0) {
-      result.score += ExpNegative(d2 * inverse_sigma);
-      result.log_likelihood -= d2 * inverse_lsigma;
-      ++result.matched_beams;
-    } else {
-      result.log_likelihood += miss;
-    }
-  });
-  return result;
+  BeamEvaluator evaluator(map, scan, options);
+  return LikelihoodWith(evaluator, pose, options);
 }
 
-MatchResult HillClimb(const OccupancyGrid& map, const Pose2& start, const PreparedScan& scan,
-                      const MatcherOptions& options) {
+namespace {
+
+MatchResult HillClimbWith(BeamEvaluator& evaluator, const Pose2& start, const MatcherOptions& options) {
   MatchResult result;
   Pose2 current = start;
-  double current_score = Score(map, current, scan, options);
+  double current_score = ScoreWith(evaluator, current, options);
   int evaluations = 1;
   double linear_step = options.lstep;
   double angular_step = options.astep;
@@ -232,7 +332,7 @@ MatchResult HillClimb(const OccupancyGrid& map, const Pose2& start, const Prepar
     };
     for (int move = 0; move < 6; ++move) {
       if (came_by >= 0 && move == (came_by ^ 1)) continue;  // moves come in opposite pairs
-      const double candidate_score = Score(map, moves[move], scan, options);
+      const double candidate_score = ScoreWith(evaluator, moves[move], options);
       ++evaluations;
       if (candidate_score > current_score) {
         current_score = candidate_score;
@@ -249,13 +349,10 @@ MatchResult HillClimb(const OccupancyGrid& map, const Pose2& start, const Prepar
   return result;
 }
 
-namespace {
-
 // The paper's Algorithm 1: evaluate the observation likelihood on a grid of poses around the
 // optimum, fit a Gaussian, sample the new pose from it; the weight is the normaliser η.
-void ImprovedProposal(const OccupancyGrid& map, const PreparedScan& scan,
-                      const MatcherOptions& options, const ProposalNoise& noise,
-                      MatchResult& result) {
+void ImprovedProposal(BeamEvaluator& evaluator, const MatcherOptions& options,
+                      const ProposalNoise& noise, MatchResult& result) {
   const Pose2 optimum = result.pose;
   const int linear_count =
       options.llsamplestep > 0
@@ -275,7 +372,7 @@ void ImprovedProposal(const OccupancyGrid& map, const PreparedScan& scan,
       for (int k = -angular_count; k <= angular_count; ++k) {
         const Sample sample{i * options.llsamplestep, j * options.llsamplestep, k * options.lasamplestep, 0.0};
         const Pose2 pose{optimum.x + sample.dx, optimum.y + sample.dy, optimum.theta + sample.dtheta};
-        const LikelihoodAndScore l = Likelihood(map, pose, scan, options);
+        const LikelihoodAndScore l = LikelihoodWith(evaluator, pose, options);
         samples.push_back({sample.dx, sample.dy, sample.dtheta, l.log_likelihood});
         max_log = std::max(max_log, l.log_likelihood);
         if (i == 0 && j == 0 && k == 0) result.matched_beams = l.matched_beams;
@@ -322,15 +419,22 @@ void ImprovedProposal(const OccupancyGrid& map, const PreparedScan& scan,
 
 }  // namespace
 
+MatchResult HillClimb(const OccupancyGrid& map, const Pose2& start, const PreparedScan& scan,
+                      const MatcherOptions& options) {
+  BeamEvaluator evaluator(map, scan, options);
+  return HillClimbWith(evaluator, start, options);
+}
+
 MatchResult MatchParticle(const OccupancyGrid& map, const Pose2& start, const PreparedScan& scan,
                           const MatcherOptions& options, const ProposalNoise& noise) {
-  MatchResult result = HillClimb(map, start, scan, options);
+  BeamEvaluator evaluator(map, scan, options);
+  MatchResult result = HillClimbWith(evaluator, start, options);
   if (!(result.score > options.minimumScore)) result.pose = start;
   if (options.improved_proposal) {
-    ImprovedProposal(map, scan, options, noise, result);
+    ImprovedProposal(evaluator, options, noise, result);
     return result;
   }
-  const LikelihoodAndScore l = Likelihood(map, result.pose, scan, options);
+  const LikelihoodAndScore l = LikelihoodWith(evaluator, result.pose, options);
   result.log_likelihood = l.log_likelihood;
   result.matched_beams = l.matched_beams;
   ++result.evaluations;
