@@ -31,8 +31,8 @@ namespace HWY_NAMESPACE {
 namespace hn = hwy::HWY_NAMESPACE;
 
 // One vector of beams starting at index i (lanes of D).
-template <class D>
-HWY_INLINE void NearestSquaredLanes(D d, const grid::OccupancyGrid& map, int kernel,
+template <int kernel, class D>
+HWY_INLINE void NearestSquaredLanes(D d, const grid::OccupancyGrid& map,
                                     const EndpointBatch& batch, std::size_t i,
                                     double* HWY_RESTRICT squared_distance) {
   const hn::RebindToSigned<D> di;
@@ -88,16 +88,17 @@ HWY_INLINE void NearestSquaredLanes(D d, const grid::OccupancyGrid& map, int ker
   const VI offset = hn::BitCast(di, hn::IfThenElseZero(read, centre));
   const std::uint64_t* cells = &kZeroCells[kZeroReach];
 
-  constexpr double kScale = 1.0 / grid::Cell::kOffsetScale;
-  const auto scale = hn::Set(d, kScale);
   const VU low16 = hn::Set(du, 0xFFFF);
-  const VU exponent = hn::Set(du, 0x4330000000000000ULL);  // 2^52: small integers to double
-  const auto two52 = hn::Set(d, 4503599627370496.0);
+  // A 16-bit offset o to o / 65536 exactly: o in the mantissa of 2^36, minus 2^36.
+  const VU exponent = hn::Set(du, 0x4230000000000000ULL);
+  const auto two36 = hn::Set(d, 68719476736.0);
+  static_assert(grid::Cell::kOffsetScale == 65536.0);
   const auto infinity = hn::Set(d, std::numeric_limits<double>::infinity());
   auto best = infinity;
-  for (int dx = -kernel; dx <= kernel; ++dx) {
-    const auto relative_x = hn::Sub(fx, hn::Set(d, static_cast<double>(dx)));
-    for (int dy = -kernel; dy <= kernel; ++dy) {
+  for (int dy = -kernel; dy <= kernel; ++dy) {
+    const auto relative_y = hn::Sub(fy, hn::Set(d, static_cast<double>(dy)));
+    for (int dx = -kernel; dx <= kernel; ++dx) {
+      const auto relative_x = hn::Sub(fx, hn::Set(d, static_cast<double>(dx)));
       const VU cell = hn::GatherOffset(
           du, cells, hn::Add(offset, hn::Set(di, std::int64_t{8} * (dy * grid::kPatchSize + dx))));
       // Cell fields in memory order: offset_x, offset_y, hits, visits (16 bits each).
@@ -105,11 +106,11 @@ HWY_INLINE void NearestSquaredLanes(D d, const grid::OccupancyGrid& map, int ker
       const VU visits = hn::ShiftRight<48>(cell);
       const auto occupied = hn::Gt(hn::BitCast(di, hn::Add(hn::ShiftLeft<3>(hits), hn::ShiftLeft<1>(hits))),
                                    hn::BitCast(di, visits));
-      const auto mean_x = hn::Sub(hn::BitCast(d, hn::Or(hn::And(cell, low16), exponent)), two52);
+      const auto mean_x = hn::Sub(hn::BitCast(d, hn::Or(hn::And(cell, low16), exponent)), two36);
       const auto mean_y =
-          hn::Sub(hn::BitCast(d, hn::Or(hn::And(hn::ShiftRight<16>(cell), low16), exponent)), two52);
-      const auto mx = hn::Sub(relative_x, hn::Mul(mean_x, scale));
-      const auto my = hn::Sub(hn::Sub(fy, hn::Set(d, static_cast<double>(dy))), hn::Mul(mean_y, scale));
+          hn::Sub(hn::BitCast(d, hn::Or(hn::And(hn::ShiftRight<16>(cell), low16), exponent)), two36);
+      const auto mx = hn::Sub(relative_x, mean_x);
+      const auto my = hn::Sub(relative_y, mean_y);
       const auto d2 = hn::Add(hn::Mul(mx, mx), hn::Mul(my, my));
       best = hn::IfThenElse(hn::RebindMask(d, occupied), hn::Min(best, d2), best);
     }
@@ -120,14 +121,63 @@ HWY_INLINE void NearestSquaredLanes(D d, const grid::OccupancyGrid& map, int ker
   hn::StoreU(result, d, squared_distance + i);
 }
 
-void NearestSquaredBatch(const grid::OccupancyGrid& map, int kernel, const EndpointBatch& batch,
-                         double* HWY_RESTRICT squared_distance) {
+template <int kernel>
+void NearestSquaredLoop(const grid::OccupancyGrid& map, const EndpointBatch& batch,
+                        double* HWY_RESTRICT squared_distance) {
   const hn::ScalableTag<double> d;
   const std::size_t lanes = hn::Lanes(d);
   std::size_t i = 0;
-  for (; i + lanes <= batch.count; i += lanes) NearestSquaredLanes(d, map, kernel, batch, i, squared_distance);
+  for (; i + lanes <= batch.count; i += lanes) NearestSquaredLanes<kernel>(d, map, batch, i, squared_distance);
   const hn::CappedTag<double, 1> d1;
-  for (; i < batch.count; ++i) NearestSquaredLanes(d1, map, kernel, batch, i, squared_distance);
+  for (; i < batch.count; ++i) NearestSquaredLanes<kernel>(d1, map, batch, i, squared_distance);
+}
+
+void NearestSquaredBatch(const grid::OccupancyGrid& map, int kernel, const EndpointBatch& batch,
+                         double* HWY_RESTRICT squared_distance) {
+  static_assert(kMaxVectorKernel == 3);
+  switch (kernel) {
+    case 0: return NearestSquaredLoop<0>(map, batch, squared_distance);
+    case 1: return NearestSquaredLoop<1>(map, batch, squared_distance);
+    case 2: return NearestSquaredLoop<2>(map, batch, squared_distance);
+    default: return NearestSquaredLoop<3>(map, batch, squared_distance);
+  }
+}
+
+// ExpNegative's table interpolation for every lane; arguments beyond the table take std::exp.
+template <class D>
+HWY_INLINE void ScoreWeightLanes(D d, const double* HWY_RESTRICT squared_distance, std::size_t i,
+                                 double squared_resolution, double inverse_sigma,
+                                 double* HWY_RESTRICT weight) {
+  const hn::RebindToSigned<D> di;
+  const auto d2 = hn::LoadU(d, squared_distance + i);
+  const auto matched = hn::Ge(d2, hn::Zero(d));
+  const auto argument = hn::Mul(hn::Mul(d2, hn::Set(d, squared_resolution)), hn::Set(d, inverse_sigma));
+  const auto in_table = hn::And(matched, hn::Lt(argument, hn::Set(d, kExpTableRange)));
+  const auto position =
+      hn::IfThenElseZero(in_table, hn::Mul(argument, hn::Set(d, kExpTableSize / kExpTableRange)));
+  const auto truncated = hn::Floor(position);  // position ≥ 0: static_cast<int>
+  const auto magic = hn::Set(d, 6755399441055744.0);
+  const auto index = hn::Sub(hn::BitCast(di, hn::Add(truncated, magic)), hn::BitCast(di, magic));
+  const auto fraction = hn::Sub(position, truncated);
+  const auto at = hn::GatherIndex(d, kExpTable.data(), index);
+  const auto next = hn::GatherIndex(d, kExpTable.data() + 1, index);
+  const auto value = hn::Add(at, hn::Mul(fraction, hn::Sub(next, at)));
+  hn::StoreU(hn::IfThenElseZero(in_table, value), d, weight + i);
+  if (HWY_UNLIKELY(!hn::AllTrue(d, hn::Or(in_table, hn::Not(matched))))) {
+    for (std::size_t k = i; k < i + hn::Lanes(d); ++k)
+      if (squared_distance[k] >= 0.0) weight[k] = ExpNegative(squared_distance[k] * squared_resolution * inverse_sigma);
+  }
+}
+
+void ScoreWeights(const double* HWY_RESTRICT squared_distance, std::size_t count,
+                  double squared_resolution, double inverse_sigma, double* HWY_RESTRICT weight) {
+  const hn::ScalableTag<double> d;
+  const std::size_t lanes = hn::Lanes(d);
+  std::size_t i = 0;
+  for (; i + lanes <= count; i += lanes)
+    ScoreWeightLanes(d, squared_distance, i, squared_resolution, inverse_sigma, weight);
+  const hn::CappedTag<double, 1> d1;
+  for (; i < count; ++i) ScoreWeightLanes(d1, squared_distance, i, squared_resolution, inverse_sigma, weight);
 }
 
 }  // namespace HWY_NAMESPACE
@@ -142,8 +192,10 @@ namespace {
 // libhwy.so, whose static initialiser executes RDTSCP, which valgrind cannot run; the choice is
 // a few feature tests).
 using BatchFunction = void (*)(const grid::OccupancyGrid&, int, const EndpointBatch&, double*);
+using WeightFunction = void (*)(const double*, std::size_t, double, double, double*);
 struct Choice {
   BatchFunction batch;
+  WeightFunction weights;
   const char* name;
 };
 
@@ -157,19 +209,20 @@ Choice Choose() {
 #if HWY_TARGETS & HWY_AVX3
   if (avx2 && __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl") &&
       __builtin_cpu_supports("avx512dq") && __builtin_cpu_supports("avx512bw"))
-    return {&N_AVX3::NearestSquaredBatch, hwy::TargetName(HWY_AVX3)};
+    return {&N_AVX3::NearestSquaredBatch, &N_AVX3::ScoreWeights, hwy::TargetName(HWY_AVX3)};
 #endif
 #if HWY_TARGETS & HWY_AVX2
-  if (avx2) return {&N_AVX2::NearestSquaredBatch, hwy::TargetName(HWY_AVX2)};
+  if (avx2) return {&N_AVX2::NearestSquaredBatch, &N_AVX2::ScoreWeights, hwy::TargetName(HWY_AVX2)};
 #endif
 #if HWY_TARGETS & HWY_SSE4
   if (__builtin_cpu_supports("sse4.2") && __builtin_cpu_supports("aes") &&
       __builtin_cpu_supports("pclmul"))
-    return {&N_SSE4::NearestSquaredBatch, hwy::TargetName(HWY_SSE4)};
+    return {&N_SSE4::NearestSquaredBatch, &N_SSE4::ScoreWeights, hwy::TargetName(HWY_SSE4)};
 #endif
 #endif
   // Elsewhere the instruction set the compiler targets (NEON on 64-bit ARM).
-  return {&HWY_STATIC_DISPATCH(NearestSquaredBatch), hwy::TargetName(HWY_STATIC_TARGET)};
+  return {&HWY_STATIC_DISPATCH(NearestSquaredBatch), &HWY_STATIC_DISPATCH(ScoreWeights),
+          hwy::TargetName(HWY_STATIC_TARGET)};
 }
 
 const Choice& Chosen() {
@@ -187,6 +240,11 @@ void NearestSquaredBatch(const grid::OccupancyGrid& map, int kernel, const Endpo
     return;
   }
   Chosen().batch(map, kernel, batch, squared_distance);
+}
+
+void ScoreWeights(const double* squared_distance, std::size_t count, double squared_resolution,
+                  double inverse_sigma, double* weight) {
+  Chosen().weights(squared_distance, count, squared_resolution, inverse_sigma, weight);
 }
 
 const char* VectorTarget() { return Chosen().name; }

@@ -6,6 +6,8 @@
 // code elsewhere). It computes in double with the scalar search's operations in the same order,
 // so every instruction set gives the scalar search's bits.
 
+#include <array>
+#include <cmath>
 #include <cstddef>
 #include <limits>
 
@@ -13,8 +15,43 @@
 
 namespace dgmap::matching::detail {
 
+// exp(-a) for a ≥ 0. Score arguments are small (d² / sigma with d under two cells: at most 0.4 with
+// the defaults), where a table with linear interpolation is within 2e-9 of exp and much cheaper
+// than a libm call in this latency-bound loop; larger arguments take std::exp.
+inline constexpr int kExpTableSize = 4096;
+inline constexpr double kExpTableRange = 0.5;
+
+constexpr double TaylorExpNegative(double a) {
+  double term = 1.0, sum = 1.0;
+  for (int k = 1; k < 25; ++k) {
+    term *= -a / k;
+    sum += term;
+  }
+  return sum;
+}
+
+constexpr std::array<double, kExpTableSize + 2> MakeExpTable() {
+  std::array<double, kExpTableSize + 2> table{};
+  for (int i = 0; i < kExpTableSize + 2; ++i) table[i] = TaylorExpNegative(kExpTableRange * i / kExpTableSize);
+  return table;
+}
+
+inline constexpr std::array<double, kExpTableSize + 2> kExpTable = MakeExpTable();
+
+inline double ExpNegative(double a) {
+  if (a >= kExpTableRange) return std::exp(-a);
+  const double position = a * (kExpTableSize / kExpTableRange);
+  const int index = static_cast<int>(position);
+  const double fraction = position - index;
+  return kExpTable[index] + fraction * (kExpTable[index + 1] - kExpTable[index]);
+}
+
 // Larger windows take the scalar search (the kernel reads its zero cells within this reach).
 inline constexpr int kMaxVectorKernel = 3;
+
+// Callers round batches up to a multiple of this many beams (any finite values beyond the real
+// ones), so that the kernels run whole vectors only (up to 1024-bit vectors of doubles).
+inline constexpr std::size_t kBeamPadding = 16;
 
 struct EndpointBatch {
   // Beam endpoints relative to the laser, in cell units (range · direction / delta), per beam.
@@ -35,6 +72,11 @@ inline constexpr double kWindowLeavesPatch = std::numeric_limits<double>::lowest
 // or kWindowLeavesPatch. kernel ≤ kMaxVectorKernel.
 void NearestSquaredBatch(const grid::OccupancyGrid& map, int kernel, const EndpointBatch& batch,
                          double* squared_distance);
+
+// weight[i] = ExpNegative(squared_distance[i] · squared_resolution · inverse_sigma) for
+// squared_distance[i] ≥ 0 (the score of a matched beam), 0 for a negative one.
+void ScoreWeights(const double* squared_distance, std::size_t count, double squared_resolution,
+                  double inverse_sigma, double* weight);
 
 // The instruction set the dispatcher chose on this machine ("AVX2", "NEON", …).
 const char* VectorTarget();

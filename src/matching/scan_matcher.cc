@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <limits>
 #include <numbers>
+#include <span>
 
 #include "matching/beam_kernel.h"
 
@@ -19,36 +20,7 @@ using grid::Cell;
 using grid::CellIndex;
 using grid::OccupancyGrid;
 
-// exp(-a) for a ≥ 0. Score arguments are small (d² / sigma with d under two cells: at most 0.4 with
-// the defaults), where a table with linear interpolation is within 2e-9 of exp and much cheaper
-// than a libm call in this latency-bound loop; larger arguments take std::exp.
-constexpr int kExpTableSize = 4096;
-constexpr double kExpTableRange = 0.5;
-
-constexpr double TaylorExpNegative(double a) {
-  double term = 1.0, sum = 1.0;
-  for (int k = 1; k < 25; ++k) {
-    term *= -a / k;
-    sum += term;
-  }
-  return sum;
-}
-
-constexpr std::array<double, kExpTableSize + 2> MakeExpTable() {
-  std::array<double, kExpTableSize + 2> table{};
-  for (int i = 0; i < kExpTableSize + 2; ++i) table[i] = TaylorExpNegative(kExpTableRange * i / kExpTableSize);
-  return table;
-}
-
-constexpr std::array<double, kExpTableSize + 2> kExpTable = MakeExpTable();
-
-inline double ExpNegative(double a) {
-  if (a >= kExpTableRange) return std::exp(-a);
-  const double position = a * (kExpTableSize / kExpTableRange);
-  const int index = static_cast<int>(position);
-  const double fraction = position - index;
-  return kExpTable[index] + fraction * (kExpTable[index + 1] - kExpTable[index]);
-}
+using detail::ExpNegative;
 
 // The beam origin (the laser centre) in the world for a robot at `pose`.
 Point2 LaserOrigin(const Pose2& pose, const PreparedScan& scan) {
@@ -166,32 +138,58 @@ class BeamEvaluator {
     if (!vector_) return;
     for (const PreparedScan::Beam& beam : scan.beams)
       if (beam.matched) matched_.push_back(&beam);
-    squared_.resize(matched_.size());
+    const std::size_t padding = detail::kBeamPadding;
+    padded_ = (matched_.size() + padding - 1) / padding * padding;
+    squared_.resize(padded_);
+    weights_.resize(padded_);
   }
 
   // Calls visit(squared_distance_in_metres_or_negative) for every matched beam at `pose`.
   template <typename Visit>
   void ForEachMatchedBeam(const Pose2& pose, Visit&& visit) {
     if (!vector_) return ForEachMatchedBeamScalar(map_, pose, scan_, options_, visit);
-    const Point2 origin = LaserOrigin(pose, scan_);
-    const double inverse_resolution = 1.0 / map_.resolution();
     const double squared_resolution = map_.resolution() * map_.resolution();
-    const double ox = origin.x * inverse_resolution, oy = origin.y * inverse_resolution;
-    const Heading& heading = EndpointsAt(pose.theta);
-    const detail::EndpointBatch batch{heading.x.data(), heading.y.data(), matched_.size(), ox, oy};
-    detail::NearestSquaredBatch(map_, options_.kernelSize, batch, squared_.data());
-    const KernelSearch search(map_, options_.kernelSize, false);
-    for (std::size_t i = 0; i < squared_.size(); ++i) {
-      double d2 = squared_[i];
-      if (d2 == detail::kWindowLeavesPatch) {
-        const double ex = ox + heading.x[i], ey = oy + heading.y[i];
-        d2 = search.NearestSquared(ex, ey, {grid::CellFloor(ex), grid::CellFloor(ey)}, 0, 0);
-      }
+    for (const double d2 : SquaredDistances(pose).first(matched_.size()))
       visit(d2 < 0.0 ? d2 : d2 * squared_resolution);
+  }
+
+  // GMapping's score at `pose`: the sum over matched beams of exp(−d²/sigma).
+  double Score(const Pose2& pose) {
+    double score = 0.0;
+    const double inverse_sigma = 1.0 / options_.sigma;
+    if (!vector_) {
+      ForEachMatchedBeamScalar(map_, pose, scan_, options_, [&](double d2) {
+        if (d2 >= 0.0) score += ExpNegative(d2 * inverse_sigma);
+      });
+      return score;
     }
+    const std::span<const double> squared = SquaredDistances(pose);
+    detail::ScoreWeights(squared.data(), squared.size(), map_.resolution() * map_.resolution(),
+                         inverse_sigma, weights_.data());
+    // Summed in beam order, as the scalar loop does (an unmatched beam adds 0).
+    for (std::size_t i = 0; i < matched_.size(); ++i) score += weights_[i];
+    return score;
   }
 
  private:
+  // Squared distances in cell units per matched beam (negative: no cell), from the vector kernel
+  // and, for the beams whose window leaves the endpoint's patch, the scalar search; padded.
+  std::span<const double> SquaredDistances(const Pose2& pose) {
+    const Point2 origin = LaserOrigin(pose, scan_);
+    const double inverse_resolution = 1.0 / map_.resolution();
+    const double ox = origin.x * inverse_resolution, oy = origin.y * inverse_resolution;
+    const Heading& heading = EndpointsAt(pose.theta);
+    const detail::EndpointBatch batch{heading.x.data(), heading.y.data(), padded_, ox, oy};
+    detail::NearestSquaredBatch(map_, options_.kernelSize, batch, squared_.data());
+    const KernelSearch search(map_, options_.kernelSize, false);
+    for (std::size_t i = 0; i < matched_.size(); ++i) {
+      if (squared_[i] != detail::kWindowLeavesPatch) continue;
+      const double ex = ox + heading.x[i], ey = oy + heading.y[i];
+      squared_[i] = search.NearestSquared(ex, ey, {grid::CellFloor(ex), grid::CellFloor(ey)}, 0, 0);
+    }
+    return squared_;
+  }
+
   struct Heading {
     std::uint64_t theta_bits = 0;
     std::vector<double> x, y;  // range · direction in cell units, per matched beam
@@ -206,8 +204,8 @@ class BeamEvaluator {
     next_ = (next_ + 1) % static_cast<int>(headings_.size());
     filled_ = std::min(filled_ + 1, static_cast<int>(headings_.size()));
     heading.theta_bits = bits;
-    heading.x.resize(matched_.size());
-    heading.y.resize(matched_.size());
+    heading.x.resize(padded_);  // the padding stays 0: endpoints at the laser, never read
+    heading.y.resize(padded_);
     const double c = std::cos(theta);
     const double s = std::sin(theta);
     const double inverse_resolution = 1.0 / map_.resolution();
@@ -227,20 +225,17 @@ class BeamEvaluator {
   const MatcherOptions& options_;
   bool vector_;
   std::vector<const PreparedScan::Beam*> matched_;
+  std::size_t padded_ = 0;  // matched beams rounded up to detail::kBeamPadding
   // A step's own heading and its two rotations.
   std::array<Heading, 3> headings_;
   int filled_ = 0;
   int next_ = 0;
   std::vector<double> squared_;
+  std::vector<double> weights_;
 };
 
-double ScoreWith(BeamEvaluator& evaluator, const Pose2& pose, const MatcherOptions& options) {
-  double score = 0.0;
-  const double inverse_sigma = 1.0 / options.sigma;
-  evaluator.ForEachMatchedBeam(pose, [&](double d2) {
-    if (d2 >= 0.0) score += ExpNegative(d2 * inverse_sigma);
-  });
-  return score;
+double ScoreWith(BeamEvaluator& evaluator, const Pose2& pose, const MatcherOptions&) {
+  return evaluator.Score(pose);
 }
 
 LikelihoodAndScore LikelihoodWith(BeamEvaluator& evaluator, const Pose2& pose,
