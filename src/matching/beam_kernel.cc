@@ -30,31 +30,45 @@ namespace dgmap::matching::detail {
 namespace HWY_NAMESPACE {
 namespace hn = hwy::HWY_NAMESPACE;
 
-// One vector of beams starting at index i (lanes of D).
-template <int kernel, class D>
-HWY_INLINE void NearestSquaredLanes(D d, const grid::OccupancyGrid& map,
-                                    const EndpointBatch& batch, std::size_t i,
-                                    double* HWY_RESTRICT squared_distance) {
+// Integral doubles of magnitude < 2^51 to 64-bit integers: add 1.5·2^52 and take the low bits.
+template <class D>
+HWY_INLINE hn::Vec<hn::RebindToUnsigned<D>> ToInteger(D d, hn::Vec<D> v) {
+  const hn::RebindToUnsigned<D> du;
+  const auto magic = hn::Set(d, 6755399441055744.0);
+  return hn::Sub(hn::BitCast(du, hn::Add(v, magic)), hn::BitCast(du, magic));
+}
+
+// grid::CellFloor for every lane: clamped, then floor (as an integral double).
+template <class D>
+HWY_INLINE hn::Vec<D> CellFloor(D d, hn::Vec<D> v) {
+  const auto limit = hn::Set(d, grid::kMaxCellIndex);
+  return hn::Floor(hn::Min(hn::Max(v, hn::Neg(limit)), limit));
+}
+
+// The cells' positions relative to the table's corner (integral doubles, exact below 2^53).
+template <class D>
+HWY_INLINE hn::Vec<D> TableX(D d, const grid::OccupancyGrid& map, hn::Vec<D> cell_x) {
+  return hn::Sub(cell_x, hn::Set(d, double{grid::kPatchSize} * map.origin_x()));
+}
+template <class D>
+HWY_INLINE hn::Vec<D> TableY(D d, const grid::OccupancyGrid& map, hn::Vec<D> cell_y) {
+  return hn::Sub(cell_y, hn::Set(d, double{grid::kPatchSize} * map.origin_y()));
+}
+// A cell's coordinate inside its patch, from a table coordinate.
+template <class D>
+HWY_INLINE hn::Vec<D> Local(D d, hn::Vec<D> table) {
+  constexpr double kSize = grid::kPatchSize;
+  return hn::Sub(table, hn::Mul(hn::Floor(hn::Mul(table, hn::Set(d, 1.0 / kSize))), hn::Set(d, kSize)));
+}
+
+// Byte offsets of the cells at table coordinates (table_x, table_y) from the zero cells; a cell
+// outside the table or in a patch never written reads as a zero cell (offset 0).
+template <class D>
+HWY_INLINE hn::Vec<hn::RebindToSigned<D>> CellOffsets(D d, const grid::OccupancyGrid& map,
+                                                      hn::Vec<D> table_x, hn::Vec<D> table_y) {
   const hn::RebindToSigned<D> di;
   const hn::RebindToUnsigned<D> du;
-  using VI = hn::Vec<decltype(di)>;
-  using VU = hn::Vec<decltype(du)>;
-
-  // Endpoints in cell units, their cells (grid::CellFloor: clamped, then floor) and the position
-  // inside the cell; the same operations as the scalar search.
-  const auto ex = hn::Add(hn::Set(d, batch.origin_x), hn::LoadU(d, batch.offset_x + i));
-  const auto ey = hn::Add(hn::Set(d, batch.origin_y), hn::LoadU(d, batch.offset_y + i));
-  const auto limit = hn::Set(d, grid::kMaxCellIndex);
-  const auto cell_x = hn::Floor(hn::Min(hn::Max(ex, hn::Neg(limit)), limit));
-  const auto cell_y = hn::Floor(hn::Min(hn::Max(ey, hn::Neg(limit)), limit));
-  const auto fx = hn::Sub(ex, cell_x);
-  const auto fy = hn::Sub(ey, cell_y);
-
-  // Table arithmetic on integral doubles (exact below 2^53): cells relative to the table's corner,
-  // the patch entry and the cell inside the patch.
   constexpr double kSize = grid::kPatchSize;
-  const auto table_x = hn::Sub(cell_x, hn::Set(d, kSize * map.origin_x()));
-  const auto table_y = hn::Sub(cell_y, hn::Set(d, kSize * map.origin_y()));
   const auto zero = hn::Zero(d);
   const auto inside = hn::And(hn::And(hn::Ge(table_x, zero), hn::Lt(table_x, hn::Set(d, kSize * map.width()))),
                               hn::And(hn::Ge(table_y, zero), hn::Lt(table_y, hn::Set(d, kSize * map.height()))));
@@ -63,61 +77,113 @@ HWY_INLINE void NearestSquaredLanes(D d, const grid::OccupancyGrid& map,
   const auto row = hn::Floor(hn::Mul(table_y, hn::Set(d, 1.0 / kSize)));
   const auto local_x = hn::Sub(table_x, hn::Mul(column, size));
   const auto local_y = hn::Sub(table_y, hn::Mul(row, size));
-  // The window lies in the endpoint's patch when the local cell is at least `kernel` from its edges.
+  const auto entry = hn::IfThenElseZero(inside, hn::Add(hn::Mul(row, hn::Set(d, map.width())), column));
+  const auto address = hn::GatherIndex(du, reinterpret_cast<const std::uint64_t*>(map.patch_addresses()),
+                                       hn::BitCast(di, ToInteger(d, entry)));
+  const auto read = hn::And(hn::RebindMask(du, inside), hn::Ne(address, hn::Zero(du)));
+  const auto cell_bytes = hn::Mul(hn::Add(hn::Mul(local_y, size), local_x), hn::Set(d, sizeof(grid::Cell)));
+  const std::uint64_t base = reinterpret_cast<std::uintptr_t>(&kZeroCells[kZeroReach]);
+  const auto offset = hn::Add(hn::Sub(address, hn::Set(du, base)), ToInteger(d, cell_bytes));
+  return hn::BitCast(di, hn::IfThenElseZero(read, offset));
+}
+
+// The smaller of `best` and the squared distance from the endpoints (relative_x, relative_y from
+// the cell's corner, in cells) to the cells' mean hit points, where the cells are occupied.
+template <class D>
+HWY_INLINE hn::Vec<D> Nearer(D d, hn::Vec<hn::RebindToUnsigned<D>> cell, hn::Vec<D> relative_x,
+                             hn::Vec<D> relative_y, hn::Vec<D> best) {
+  const hn::RebindToSigned<D> di;
+  const hn::RebindToUnsigned<D> du;
+  const auto low16 = hn::Set(du, 0xFFFF);
+  // Cell fields in memory order: offset_x, offset_y, hits, visits (16 bits each).
+  const auto hits = hn::And(hn::ShiftRight<32>(cell), low16);
+  const auto visits = hn::ShiftRight<48>(cell);
+  // GMapping's fullness test 10 · hits > visits (Cell::occupied).
+  const auto occupied = hn::Gt(hn::BitCast(di, hn::Add(hn::ShiftLeft<3>(hits), hn::ShiftLeft<1>(hits))),
+                               hn::BitCast(di, visits));
+  // A 16-bit offset o to o / 65536 exactly: o in the mantissa of 2^36, minus 2^36.
+  static_assert(grid::Cell::kOffsetScale == 65536.0);
+  const auto exponent = hn::Set(du, 0x4230000000000000ULL);
+  const auto two36 = hn::Set(d, 68719476736.0);
+  const auto mean_x = hn::Sub(hn::BitCast(d, hn::Or(hn::And(cell, low16), exponent)), two36);
+  const auto mean_y = hn::Sub(hn::BitCast(d, hn::Or(hn::And(hn::ShiftRight<16>(cell), low16), exponent)), two36);
+  const auto mx = hn::Sub(relative_x, mean_x);
+  const auto my = hn::Sub(relative_y, mean_y);
+  const auto d2 = hn::Add(hn::Mul(mx, mx), hn::Mul(my, my));
+  return hn::IfThenElse(hn::RebindMask(d, occupied), hn::Min(best, d2), best);
+}
+
+// One vector of beams starting at index i (lanes of D), for windows inside the endpoint's patch:
+// one patch lookup per beam, the window's cells at fixed offsets from its centre.
+template <int kernel, class D>
+HWY_INLINE void NearestSquaredLanes(D d, const grid::OccupancyGrid& map,
+                                    const EndpointBatch& batch, std::size_t i,
+                                    double* HWY_RESTRICT squared_distance) {
+  const hn::RebindToSigned<D> di;
+  const hn::RebindToUnsigned<D> du;
+  // Endpoints in cell units, their cells and the position inside the cell; the same operations
+  // as the scalar search.
+  const auto ex = hn::Add(hn::Set(d, batch.origin_x), hn::LoadU(d, batch.offset_x + i));
+  const auto ey = hn::Add(hn::Set(d, batch.origin_y), hn::LoadU(d, batch.offset_y + i));
+  const auto cell_x = CellFloor(d, ex);
+  const auto cell_y = CellFloor(d, ey);
+  const auto fx = hn::Sub(ex, cell_x);
+  const auto fy = hn::Sub(ey, cell_y);
+  const auto table_x = TableX(d, map, cell_x);
+  const auto table_y = TableY(d, map, cell_y);
+  // The window lies in the endpoint's patch when its cell is at least `kernel` from the edges.
+  const auto local_x = Local(d, table_x);
+  const auto local_y = Local(d, table_y);
   const auto low = hn::Set(d, kernel);
-  const auto high = hn::Set(d, kSize - 1 - kernel);
+  const auto high = hn::Set(d, grid::kPatchSize - 1 - kernel);
   const auto within = hn::And(hn::And(hn::Ge(local_x, low), hn::Le(local_x, high)),
                               hn::And(hn::Ge(local_y, low), hn::Le(local_y, high)));
-  // Integral doubles of magnitude < 2^51 to integers: add 1.5·2^52 and take the low bits.
-  const auto magic = hn::Set(d, 6755399441055744.0);
-  const VU magic_bits = hn::BitCast(du, magic);
-  const auto entry = hn::IfThenElseZero(inside, hn::Add(hn::Mul(row, hn::Set(d, map.width())), column));
-  const VU entry_index = hn::Sub(hn::BitCast(du, hn::Add(entry, magic)), magic_bits);
-  const VU address =
-      hn::GatherIndex(du, reinterpret_cast<const std::uint64_t*>(map.patch_addresses()),
-                      hn::BitCast(di, entry_index));
-  // Lanes outside the table or without a patch read the zero cells: a window there holds no cell,
-  // as in the scalar search's fast path.
-  const auto read = hn::And(hn::RebindMask(du, hn::And(inside, within)), hn::Ne(address, hn::Zero(du)));
-  const auto cell_bytes = hn::Mul(hn::Add(hn::Mul(local_y, size), local_x), hn::Set(d, sizeof(grid::Cell)));
-  const VU cell_offset = hn::Sub(hn::BitCast(du, hn::Add(cell_bytes, magic)), magic_bits);
-
-  // Byte offset of the window's centre cell from the zero cells.
-  const std::uint64_t base = reinterpret_cast<std::uintptr_t>(&kZeroCells[kZeroReach]);
-  const VU centre = hn::Add(hn::Sub(address, hn::Set(du, base)), cell_offset);
-  const VI offset = hn::BitCast(di, hn::IfThenElseZero(read, centre));
+  const auto offset = hn::IfThenElseZero(hn::RebindMask(di, within), CellOffsets(d, map, table_x, table_y));
   const std::uint64_t* cells = &kZeroCells[kZeroReach];
-
-  const VU low16 = hn::Set(du, 0xFFFF);
-  // A 16-bit offset o to o / 65536 exactly: o in the mantissa of 2^36, minus 2^36.
-  const VU exponent = hn::Set(du, 0x4230000000000000ULL);
-  const auto two36 = hn::Set(d, 68719476736.0);
-  static_assert(grid::Cell::kOffsetScale == 65536.0);
-  const auto infinity = hn::Set(d, std::numeric_limits<double>::infinity());
-  auto best = infinity;
+  auto best = hn::Set(d, std::numeric_limits<double>::infinity());
   for (int dy = -kernel; dy <= kernel; ++dy) {
     const auto relative_y = hn::Sub(fy, hn::Set(d, static_cast<double>(dy)));
     for (int dx = -kernel; dx <= kernel; ++dx) {
       const auto relative_x = hn::Sub(fx, hn::Set(d, static_cast<double>(dx)));
-      const VU cell = hn::GatherOffset(
+      const auto cell = hn::GatherOffset(
           du, cells, hn::Add(offset, hn::Set(di, std::int64_t{8} * (dy * grid::kPatchSize + dx))));
-      // Cell fields in memory order: offset_x, offset_y, hits, visits (16 bits each).
-      const VU hits = hn::And(hn::ShiftRight<32>(cell), low16);
-      const VU visits = hn::ShiftRight<48>(cell);
-      const auto occupied = hn::Gt(hn::BitCast(di, hn::Add(hn::ShiftLeft<3>(hits), hn::ShiftLeft<1>(hits))),
-                                   hn::BitCast(di, visits));
-      const auto mean_x = hn::Sub(hn::BitCast(d, hn::Or(hn::And(cell, low16), exponent)), two36);
-      const auto mean_y =
-          hn::Sub(hn::BitCast(d, hn::Or(hn::And(hn::ShiftRight<16>(cell), low16), exponent)), two36);
-      const auto mx = hn::Sub(relative_x, mean_x);
-      const auto my = hn::Sub(relative_y, mean_y);
-      const auto d2 = hn::Add(hn::Mul(mx, mx), hn::Mul(my, my));
-      best = hn::IfThenElse(hn::RebindMask(d, occupied), hn::Min(best, d2), best);
+      best = Nearer(d, cell, relative_x, relative_y, best);
     }
   }
-  const auto none = hn::Eq(best, infinity);
-  auto result = hn::IfThenElse(none, hn::Set(d, -1.0), best);
+  auto result = hn::IfThenElse(hn::Eq(best, hn::Set(d, std::numeric_limits<double>::infinity())),
+                               hn::Set(d, -1.0), best);
   result = hn::IfThenElse(hn::Not(within), hn::Set(d, kWindowLeavesPatch), result);
+  hn::StoreU(result, d, squared_distance + i);
+}
+
+// One vector of endpoints (cell units) whose windows may span patches: a lookup per cell.
+template <int kernel, class D>
+HWY_INLINE void NearestSquaredAnywhereLanes(D d, const grid::OccupancyGrid& map,
+                                            const double* HWY_RESTRICT endpoint_x,
+                                            const double* HWY_RESTRICT endpoint_y, std::size_t i,
+                                            double* HWY_RESTRICT squared_distance) {
+  const hn::RebindToUnsigned<D> du;
+  const auto ex = hn::LoadU(d, endpoint_x + i);
+  const auto ey = hn::LoadU(d, endpoint_y + i);
+  const auto cell_x = CellFloor(d, ex);
+  const auto cell_y = CellFloor(d, ey);
+  const auto fx = hn::Sub(ex, cell_x);
+  const auto fy = hn::Sub(ey, cell_y);
+  const auto table_x = TableX(d, map, cell_x);
+  const auto table_y = TableY(d, map, cell_y);
+  const std::uint64_t* cells = &kZeroCells[kZeroReach];
+  auto best = hn::Set(d, std::numeric_limits<double>::infinity());
+  for (int dy = -kernel; dy <= kernel; ++dy) {
+    const auto relative_y = hn::Sub(fy, hn::Set(d, static_cast<double>(dy)));
+    const auto row = hn::Add(table_y, hn::Set(d, static_cast<double>(dy)));
+    for (int dx = -kernel; dx <= kernel; ++dx) {
+      const auto relative_x = hn::Sub(fx, hn::Set(d, static_cast<double>(dx)));
+      const auto offset = CellOffsets(d, map, hn::Add(table_x, hn::Set(d, static_cast<double>(dx))), row);
+      best = Nearer(d, hn::GatherOffset(du, cells, offset), relative_x, relative_y, best);
+    }
+  }
+  const auto result = hn::IfThenElse(hn::Eq(best, hn::Set(d, std::numeric_limits<double>::infinity())),
+                                     hn::Set(d, -1.0), best);
   hn::StoreU(result, d, squared_distance + i);
 }
 
@@ -140,6 +206,30 @@ void NearestSquaredBatch(const grid::OccupancyGrid& map, int kernel, const Endpo
     case 1: return NearestSquaredLoop<1>(map, batch, squared_distance);
     case 2: return NearestSquaredLoop<2>(map, batch, squared_distance);
     default: return NearestSquaredLoop<3>(map, batch, squared_distance);
+  }
+}
+
+template <int kernel>
+void NearestSquaredAnywhereLoop(const grid::OccupancyGrid& map, const double* HWY_RESTRICT endpoint_x,
+                                const double* HWY_RESTRICT endpoint_y, std::size_t count,
+                                double* HWY_RESTRICT squared_distance) {
+  const hn::ScalableTag<double> d;
+  const std::size_t lanes = hn::Lanes(d);
+  std::size_t i = 0;
+  for (; i + lanes <= count; i += lanes)
+    NearestSquaredAnywhereLanes<kernel>(d, map, endpoint_x, endpoint_y, i, squared_distance);
+  const hn::CappedTag<double, 1> d1;
+  for (; i < count; ++i) NearestSquaredAnywhereLanes<kernel>(d1, map, endpoint_x, endpoint_y, i, squared_distance);
+}
+
+void NearestSquaredAnywhere(const grid::OccupancyGrid& map, int kernel, const double* HWY_RESTRICT endpoint_x,
+                            const double* HWY_RESTRICT endpoint_y, std::size_t count,
+                            double* HWY_RESTRICT squared_distance) {
+  switch (kernel) {
+    case 0: return NearestSquaredAnywhereLoop<0>(map, endpoint_x, endpoint_y, count, squared_distance);
+    case 1: return NearestSquaredAnywhereLoop<1>(map, endpoint_x, endpoint_y, count, squared_distance);
+    case 2: return NearestSquaredAnywhereLoop<2>(map, endpoint_x, endpoint_y, count, squared_distance);
+    default: return NearestSquaredAnywhereLoop<3>(map, endpoint_x, endpoint_y, count, squared_distance);
   }
 }
 
@@ -193,8 +283,11 @@ namespace {
 // a few feature tests).
 using BatchFunction = void (*)(const grid::OccupancyGrid&, int, const EndpointBatch&, double*);
 using WeightFunction = void (*)(const double*, std::size_t, double, double, double*);
+using AnywhereFunction = void (*)(const grid::OccupancyGrid&, int, const double*, const double*,
+                                  std::size_t, double*);
 struct Choice {
   BatchFunction batch;
+  AnywhereFunction anywhere;
   WeightFunction weights;
   const char* name;
 };
@@ -209,19 +302,20 @@ Choice Choose() {
 #if HWY_TARGETS & HWY_AVX3
   if (avx2 && __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl") &&
       __builtin_cpu_supports("avx512dq") && __builtin_cpu_supports("avx512bw"))
-    return {&N_AVX3::NearestSquaredBatch, &N_AVX3::ScoreWeights, hwy::TargetName(HWY_AVX3)};
+    return {&N_AVX3::NearestSquaredBatch, &N_AVX3::NearestSquaredAnywhere, &N_AVX3::ScoreWeights, hwy::TargetName(HWY_AVX3)};
 #endif
 #if HWY_TARGETS & HWY_AVX2
-  if (avx2) return {&N_AVX2::NearestSquaredBatch, &N_AVX2::ScoreWeights, hwy::TargetName(HWY_AVX2)};
+  if (avx2) return {&N_AVX2::NearestSquaredBatch, &N_AVX2::NearestSquaredAnywhere, &N_AVX2::ScoreWeights, hwy::TargetName(HWY_AVX2)};
 #endif
 #if HWY_TARGETS & HWY_SSE4
   if (__builtin_cpu_supports("sse4.2") && __builtin_cpu_supports("aes") &&
       __builtin_cpu_supports("pclmul"))
-    return {&N_SSE4::NearestSquaredBatch, &N_SSE4::ScoreWeights, hwy::TargetName(HWY_SSE4)};
+    return {&N_SSE4::NearestSquaredBatch, &N_SSE4::NearestSquaredAnywhere, &N_SSE4::ScoreWeights, hwy::TargetName(HWY_SSE4)};
 #endif
 #endif
   // Elsewhere the instruction set the compiler targets (NEON on 64-bit ARM).
-  return {&HWY_STATIC_DISPATCH(NearestSquaredBatch), &HWY_STATIC_DISPATCH(ScoreWeights),
+  return {&HWY_STATIC_DISPATCH(NearestSquaredBatch), &HWY_STATIC_DISPATCH(NearestSquaredAnywhere),
+          &HWY_STATIC_DISPATCH(ScoreWeights),
           hwy::TargetName(HWY_STATIC_TARGET)};
 }
 
@@ -240,6 +334,16 @@ void NearestSquaredBatch(const grid::OccupancyGrid& map, int kernel, const Endpo
     return;
   }
   Chosen().batch(map, kernel, batch, squared_distance);
+}
+
+void NearestSquaredAnywhere(const grid::OccupancyGrid& map, int kernel, const double* endpoint_x,
+                            const double* endpoint_y, std::size_t count, double* squared_distance) {
+  if (count == 0) return;
+  if (map.width() == 0) {
+    for (std::size_t i = 0; i < count; ++i) squared_distance[i] = -1.0;
+    return;
+  }
+  Chosen().anywhere(map, kernel, endpoint_x, endpoint_y, count, squared_distance);
 }
 
 void ScoreWeights(const double* squared_distance, std::size_t count, double squared_resolution,

@@ -73,6 +73,11 @@ inline constexpr double kWindowLeavesPatch = std::numeric_limits<double>::lowest
 void NearestSquaredBatch(const grid::OccupancyGrid& map, int kernel, const EndpointBatch& batch,
                          double* squared_distance);
 
+// The same for endpoints given in cell units (world / delta) whose windows may reach into other
+// patches: a patch lookup per cell. count is padded as above.
+void NearestSquaredAnywhere(const grid::OccupancyGrid& map, int kernel, const double* endpoint_x,
+                            const double* endpoint_y, std::size_t count, double* squared_distance);
+
 // weight[i] = ExpNegative(squared_distance[i] · squared_resolution · inverse_sigma) for
 // squared_distance[i] ≥ 0 (the score of a matched beam), 0 for a negative one.
 void ScoreWeights(const double* squared_distance, std::size_t count, double squared_resolution,

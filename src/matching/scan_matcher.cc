@@ -142,6 +142,10 @@ class BeamEvaluator {
     padded_ = (matched_.size() + padding - 1) / padding * padding;
     squared_.resize(padded_);
     weights_.resize(padded_);
+    far_x_.resize(padded_);
+    far_y_.resize(padded_);
+    far_squared_.resize(padded_);
+    far_index_.resize(padded_);
   }
 
   // Calls visit(squared_distance_in_metres_or_negative) for every matched beam at `pose`.
@@ -181,12 +185,22 @@ class BeamEvaluator {
     const Heading& heading = EndpointsAt(pose.theta);
     const detail::EndpointBatch batch{heading.x.data(), heading.y.data(), padded_, ox, oy};
     detail::NearestSquaredBatch(map_, options_.kernelSize, batch, squared_.data());
-    const KernelSearch search(map_, options_.kernelSize, false);
+    // The beams whose window leaves the endpoint's patch, gathered for the kernel that looks up
+    // each cell's patch.
+    std::size_t far = 0;
     for (std::size_t i = 0; i < matched_.size(); ++i) {
       if (squared_[i] != detail::kWindowLeavesPatch) continue;
-      const double ex = ox + heading.x[i], ey = oy + heading.y[i];
-      squared_[i] = search.NearestSquared(ex, ey, {grid::CellFloor(ex), grid::CellFloor(ey)}, 0, 0);
+      far_x_[far] = ox + heading.x[i];
+      far_y_[far] = oy + heading.y[i];
+      far_index_[far++] = i;
     }
+    if (far == 0) return squared_;
+    const std::size_t padded_far = (far + detail::kBeamPadding - 1) / detail::kBeamPadding * detail::kBeamPadding;
+    std::fill(far_x_.begin() + far, far_x_.begin() + padded_far, 0.0);
+    std::fill(far_y_.begin() + far, far_y_.begin() + padded_far, 0.0);
+    detail::NearestSquaredAnywhere(map_, options_.kernelSize, far_x_.data(), far_y_.data(), padded_far,
+                                   far_squared_.data());
+    for (std::size_t k = 0; k < far; ++k) squared_[far_index_[k]] = far_squared_[k];
     return squared_;
   }
 
@@ -232,6 +246,9 @@ class BeamEvaluator {
   int next_ = 0;
   std::vector<double> squared_;
   std::vector<double> weights_;
+  // Beams whose window leaves the endpoint's patch: endpoints (cell units), distances, indexes.
+  std::vector<double> far_x_, far_y_, far_squared_;
+  std::vector<std::size_t> far_index_;
 };
 
 double ScoreWith(BeamEvaluator& evaluator, const Pose2& pose, const MatcherOptions&) {
