@@ -7,3 +7,4 @@ target_link_libraries(dgmap_matching PUBLIC dgmap_grid PRIVATE dgmap_warnings)
 # No fused multiply-adds: every instruction set must round as the scalar code does (same bits).
 target_compile_options(dgmap_matching PRIVATE -ffp-contract=off)
 dgmap_test(matching_test SOURCES scan_matcher_test.cc LIBS dgmap_matching)
+dgmap_test(beam_kernel_test SOURCES beam_kernel_test.cc LIBS dgmap_matching)

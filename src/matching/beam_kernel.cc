@@ -7,6 +7,8 @@
 #include <bit>
 #include <cstdint>
 #include <limits>
+#include <string>
+#include <vector>
 
 #include "matching/beam_kernel.h"
 
@@ -292,7 +294,9 @@ struct Choice {
   const char* name;
 };
 
-Choice Choose() {
+// The compiled instruction sets this machine runs, best first.
+std::vector<Choice> Runnable() {
+  std::vector<Choice> runnable;
 #if HWY_ARCH_X86
   __builtin_cpu_init();
   const bool avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") &&
@@ -302,25 +306,30 @@ Choice Choose() {
 #if HWY_TARGETS & HWY_AVX3
   if (avx2 && __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl") &&
       __builtin_cpu_supports("avx512dq") && __builtin_cpu_supports("avx512bw"))
-    return {&N_AVX3::NearestSquaredBatch, &N_AVX3::NearestSquaredAnywhere, &N_AVX3::ScoreWeights, hwy::TargetName(HWY_AVX3)};
+    runnable.push_back({&N_AVX3::NearestSquaredBatch, &N_AVX3::NearestSquaredAnywhere,
+                        &N_AVX3::ScoreWeights, hwy::TargetName(HWY_AVX3)});
 #endif
 #if HWY_TARGETS & HWY_AVX2
-  if (avx2) return {&N_AVX2::NearestSquaredBatch, &N_AVX2::NearestSquaredAnywhere, &N_AVX2::ScoreWeights, hwy::TargetName(HWY_AVX2)};
+  if (avx2)
+    runnable.push_back({&N_AVX2::NearestSquaredBatch, &N_AVX2::NearestSquaredAnywhere,
+                        &N_AVX2::ScoreWeights, hwy::TargetName(HWY_AVX2)});
 #endif
 #if HWY_TARGETS & HWY_SSE4
   if (__builtin_cpu_supports("sse4.2") && __builtin_cpu_supports("aes") &&
       __builtin_cpu_supports("pclmul"))
-    return {&N_SSE4::NearestSquaredBatch, &N_SSE4::NearestSquaredAnywhere, &N_SSE4::ScoreWeights, hwy::TargetName(HWY_SSE4)};
+    runnable.push_back({&N_SSE4::NearestSquaredBatch, &N_SSE4::NearestSquaredAnywhere,
+                        &N_SSE4::ScoreWeights, hwy::TargetName(HWY_SSE4)});
 #endif
 #endif
-  // Elsewhere the instruction set the compiler targets (NEON on 64-bit ARM).
-  return {&HWY_STATIC_DISPATCH(NearestSquaredBatch), &HWY_STATIC_DISPATCH(NearestSquaredAnywhere),
-          &HWY_STATIC_DISPATCH(ScoreWeights),
-          hwy::TargetName(HWY_STATIC_TARGET)};
+  // Everywhere the instruction set the compiler targets (NEON on 64-bit ARM).
+  runnable.push_back({&HWY_STATIC_DISPATCH(NearestSquaredBatch),
+                      &HWY_STATIC_DISPATCH(NearestSquaredAnywhere), &HWY_STATIC_DISPATCH(ScoreWeights),
+                      hwy::TargetName(HWY_STATIC_TARGET)});
+  return runnable;
 }
 
-const Choice& Chosen() {
-  static const Choice choice = Choose();
+Choice& Chosen() {
+  static Choice choice = Runnable().front();
   return choice;
 }
 
@@ -352,6 +361,21 @@ void ScoreWeights(const double* squared_distance, std::size_t count, double squa
 }
 
 const char* VectorTarget() { return Chosen().name; }
+
+std::vector<std::string> RunnableVectorTargets() {
+  std::vector<std::string> names;
+  for (const Choice& choice : Runnable()) names.emplace_back(choice.name);
+  return names;
+}
+
+bool UseVectorTarget(const std::string& name) {
+  for (const Choice& choice : Runnable()) {
+    if (name != choice.name) continue;
+    Chosen() = choice;
+    return true;
+  }
+  return false;
+}
 
 }  // namespace dgmap::matching::detail
 #endif

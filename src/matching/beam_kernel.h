@@ -10,6 +10,8 @@
 #include <cmath>
 #include <cstddef>
 #include <limits>
+#include <string>
+#include <vector>
 
 #include "grid/occupancy_grid.h"
 
@@ -85,5 +87,9 @@ void ScoreWeights(const double* squared_distance, std::size_t count, double squa
 
 // The instruction set the dispatcher chose on this machine ("AVX2", "NEON", …).
 const char* VectorTarget();
+// The compiled instruction sets this machine can run, best first, and a way to choose one (for
+// tests and benchmarks; not thread-safe: call before matching starts).
+std::vector<std::string> RunnableVectorTargets();
+bool UseVectorTarget(const std::string& name);
 
 }  // namespace dgmap::matching::detail
