@@ -52,7 +52,8 @@ void Setup(CLI::App& program) {
   run->add_option("--relations", arguments->relations, "ground-truth relations: evaluate into stats.json")
       ->check(CLI::ExistingFile);
   run->add_option("--max-scans", arguments->max_scans, "stop after this many scans of the log");
-  run->add_option("--mode", arguments->mode, "classical | threads | stateless | stateful");
+  run->add_option("--mode", arguments->mode,
+                  "threads (default: one matching thread per core) | classical (one thread) | stateless | stateful");
   run->add_option("--workers", arguments->workers, "comma-separated worker endpoints (tcp://HOST:PORT)");
   run->add_option("--local-workers", arguments->local_workers, "matching threads on this computer");
   run->add_option("--spawn-workers", arguments->spawn_workers, "start K worker processes on loopback");

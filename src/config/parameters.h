@@ -29,9 +29,11 @@ struct NodeOptions {
 
 // Where the per-particle work runs (our parameters; see the README).
 struct DistributedOptions {
-  std::string mode = "classical";       // classical | threads | stateless | stateful
+  // classical | threads | stateless | stateful. By default one matching thread per core (threads
+  // with local_workers 0); classical is the single-thread reference. Every mode gives the same bits.
+  std::string mode = "threads";
   std::vector<std::string> workers;     // ZeroMQ endpoints of remote workers
-  int local_workers = 0;                // threads of the main robot that match too
+  int local_workers = 0;                // threads of the main robot that match too (threads: 0 = one per core)
   std::string split = "auto";           // stateful: "auto" or counts per worker, e.g. "10,10,10"
 };
 

@@ -60,7 +60,8 @@ HWY_INLINE hn::Vec<D> TableY(D d, const grid::OccupancyGrid& map, hn::Vec<D> cel
 template <class D>
 HWY_INLINE hn::Vec<D> Local(D d, hn::Vec<D> table) {
   constexpr double kSize = grid::kPatchSize;
-  return hn::Sub(table, hn::Mul(hn::Floor(hn::Mul(table, hn::Set(d, 1.0 / kSize))), hn::Set(d, kSize)));
+  return hn::Sub(table,
+                 hn::Mul(hn::Floor(hn::Mul(table, hn::Set(d, 1.0 / kSize))), hn::Set(d, kSize)));
 }
 
 // Byte offsets of the cells at table coordinates (table_x, table_y) from the zero cells; a cell
@@ -72,18 +73,22 @@ HWY_INLINE hn::Vec<hn::RebindToSigned<D>> CellOffsets(D d, const grid::Occupancy
   const hn::RebindToUnsigned<D> du;
   constexpr double kSize = grid::kPatchSize;
   const auto zero = hn::Zero(d);
-  const auto inside = hn::And(hn::And(hn::Ge(table_x, zero), hn::Lt(table_x, hn::Set(d, kSize * map.width()))),
-                              hn::And(hn::Ge(table_y, zero), hn::Lt(table_y, hn::Set(d, kSize * map.height()))));
+  const auto inside =
+      hn::And(hn::And(hn::Ge(table_x, zero), hn::Lt(table_x, hn::Set(d, kSize * map.width()))),
+              hn::And(hn::Ge(table_y, zero), hn::Lt(table_y, hn::Set(d, kSize * map.height()))));
   const auto size = hn::Set(d, kSize);
   const auto column = hn::Floor(hn::Mul(table_x, hn::Set(d, 1.0 / kSize)));
   const auto row = hn::Floor(hn::Mul(table_y, hn::Set(d, 1.0 / kSize)));
   const auto local_x = hn::Sub(table_x, hn::Mul(column, size));
   const auto local_y = hn::Sub(table_y, hn::Mul(row, size));
-  const auto entry = hn::IfThenElseZero(inside, hn::Add(hn::Mul(row, hn::Set(d, map.width())), column));
-  const auto address = hn::GatherIndex(du, reinterpret_cast<const std::uint64_t*>(map.patch_addresses()),
-                                       hn::BitCast(di, ToInteger(d, entry)));
+  const auto entry =
+      hn::IfThenElseZero(inside, hn::Add(hn::Mul(row, hn::Set(d, map.width())), column));
+  const auto address =
+      hn::GatherIndex(du, reinterpret_cast<const std::uint64_t*>(map.patch_addresses()),
+                      hn::BitCast(di, ToInteger(d, entry)));
   const auto read = hn::And(hn::RebindMask(du, inside), hn::Ne(address, hn::Zero(du)));
-  const auto cell_bytes = hn::Mul(hn::Add(hn::Mul(local_y, size), local_x), hn::Set(d, sizeof(grid::Cell)));
+  const auto cell_bytes =
+      hn::Mul(hn::Add(hn::Mul(local_y, size), local_x), hn::Set(d, sizeof(grid::Cell)));
   const std::uint64_t base = reinterpret_cast<std::uintptr_t>(&kZeroCells[kZeroReach]);
   const auto offset = hn::Add(hn::Sub(address, hn::Set(du, base)), ToInteger(d, cell_bytes));
   return hn::BitCast(di, hn::IfThenElseZero(read, offset));
@@ -101,14 +106,16 @@ HWY_INLINE hn::Vec<D> Nearer(D d, hn::Vec<hn::RebindToUnsigned<D>> cell, hn::Vec
   const auto hits = hn::And(hn::ShiftRight<32>(cell), low16);
   const auto visits = hn::ShiftRight<48>(cell);
   // GMapping's fullness test 10 · hits > visits (Cell::occupied).
-  const auto occupied = hn::Gt(hn::BitCast(di, hn::Add(hn::ShiftLeft<3>(hits), hn::ShiftLeft<1>(hits))),
-                               hn::BitCast(di, visits));
+  const auto occupied =
+      hn::Gt(hn::BitCast(di, hn::Add(hn::ShiftLeft<3>(hits), hn::ShiftLeft<1>(hits))),
+             hn::BitCast(di, visits));
   // A 16-bit offset o to o / 65536 exactly: o in the mantissa of 2^36, minus 2^36.
   static_assert(grid::Cell::kOffsetScale == 65536.0);
   const auto exponent = hn::Set(du, 0x4230000000000000ULL);
   const auto two36 = hn::Set(d, 68719476736.0);
   const auto mean_x = hn::Sub(hn::BitCast(d, hn::Or(hn::And(cell, low16), exponent)), two36);
-  const auto mean_y = hn::Sub(hn::BitCast(d, hn::Or(hn::And(hn::ShiftRight<16>(cell), low16), exponent)), two36);
+  const auto mean_y =
+      hn::Sub(hn::BitCast(d, hn::Or(hn::And(hn::ShiftRight<16>(cell), low16), exponent)), two36);
   const auto mx = hn::Sub(relative_x, mean_x);
   const auto my = hn::Sub(relative_y, mean_y);
   const auto d2 = hn::Add(hn::Mul(mx, mx), hn::Mul(my, my));
@@ -118,9 +125,8 @@ HWY_INLINE hn::Vec<D> Nearer(D d, hn::Vec<hn::RebindToUnsigned<D>> cell, hn::Vec
 // One vector of beams starting at index i (lanes of D), for windows inside the endpoint's patch:
 // one patch lookup per beam, the window's cells at fixed offsets from its centre.
 template <int kernel, class D>
-HWY_INLINE void NearestSquaredLanes(D d, const grid::OccupancyGrid& map,
-                                    const EndpointBatch& batch, std::size_t i,
-                                    double* HWY_RESTRICT squared_distance) {
+HWY_INLINE void NearestSquaredLanes(D d, const grid::OccupancyGrid& map, const EndpointBatch& batch,
+                                    std::size_t i, double* HWY_RESTRICT squared_distance) {
   const hn::RebindToSigned<D> di;
   const hn::RebindToUnsigned<D> du;
   // Endpoints in cell units, their cells and the position inside the cell; the same operations
@@ -140,7 +146,8 @@ HWY_INLINE void NearestSquaredLanes(D d, const grid::OccupancyGrid& map,
   const auto high = hn::Set(d, grid::kPatchSize - 1 - kernel);
   const auto within = hn::And(hn::And(hn::Ge(local_x, low), hn::Le(local_x, high)),
                               hn::And(hn::Ge(local_y, low), hn::Le(local_y, high)));
-  const auto offset = hn::IfThenElseZero(hn::RebindMask(di, within), CellOffsets(d, map, table_x, table_y));
+  const auto offset =
+      hn::IfThenElseZero(hn::RebindMask(di, within), CellOffsets(d, map, table_x, table_y));
   const std::uint64_t* cells = &kZeroCells[kZeroReach];
   auto best = hn::Set(d, std::numeric_limits<double>::infinity());
   for (int dy = -kernel; dy <= kernel; ++dy) {
@@ -180,12 +187,13 @@ HWY_INLINE void NearestSquaredAnywhereLanes(D d, const grid::OccupancyGrid& map,
     const auto row = hn::Add(table_y, hn::Set(d, static_cast<double>(dy)));
     for (int dx = -kernel; dx <= kernel; ++dx) {
       const auto relative_x = hn::Sub(fx, hn::Set(d, static_cast<double>(dx)));
-      const auto offset = CellOffsets(d, map, hn::Add(table_x, hn::Set(d, static_cast<double>(dx))), row);
+      const auto offset =
+          CellOffsets(d, map, hn::Add(table_x, hn::Set(d, static_cast<double>(dx))), row);
       best = Nearer(d, hn::GatherOffset(du, cells, offset), relative_x, relative_y, best);
     }
   }
-  const auto result = hn::IfThenElse(hn::Eq(best, hn::Set(d, std::numeric_limits<double>::infinity())),
-                                     hn::Set(d, -1.0), best);
+  const auto result = hn::IfThenElse(
+      hn::Eq(best, hn::Set(d, std::numeric_limits<double>::infinity())), hn::Set(d, -1.0), best);
   hn::StoreU(result, d, squared_distance + i);
 }
 
@@ -195,7 +203,8 @@ void NearestSquaredLoop(const grid::OccupancyGrid& map, const EndpointBatch& bat
   const hn::ScalableTag<double> d;
   const std::size_t lanes = hn::Lanes(d);
   std::size_t i = 0;
-  for (; i + lanes <= batch.count; i += lanes) NearestSquaredLanes<kernel>(d, map, batch, i, squared_distance);
+  for (; i + lanes <= batch.count; i += lanes)
+    NearestSquaredLanes<kernel>(d, map, batch, i, squared_distance);
   const hn::CappedTag<double, 1> d1;
   for (; i < batch.count; ++i) NearestSquaredLanes<kernel>(d1, map, batch, i, squared_distance);
 }
@@ -204,15 +213,20 @@ void NearestSquaredBatch(const grid::OccupancyGrid& map, int kernel, const Endpo
                          double* HWY_RESTRICT squared_distance) {
   static_assert(kMaxVectorKernel == 3);
   switch (kernel) {
-    case 0: return NearestSquaredLoop<0>(map, batch, squared_distance);
-    case 1: return NearestSquaredLoop<1>(map, batch, squared_distance);
-    case 2: return NearestSquaredLoop<2>(map, batch, squared_distance);
-    default: return NearestSquaredLoop<3>(map, batch, squared_distance);
+    case 0:
+      return NearestSquaredLoop<0>(map, batch, squared_distance);
+    case 1:
+      return NearestSquaredLoop<1>(map, batch, squared_distance);
+    case 2:
+      return NearestSquaredLoop<2>(map, batch, squared_distance);
+    default:
+      return NearestSquaredLoop<3>(map, batch, squared_distance);
   }
 }
 
 template <int kernel>
-void NearestSquaredAnywhereLoop(const grid::OccupancyGrid& map, const double* HWY_RESTRICT endpoint_x,
+void NearestSquaredAnywhereLoop(const grid::OccupancyGrid& map,
+                                const double* HWY_RESTRICT endpoint_x,
                                 const double* HWY_RESTRICT endpoint_y, std::size_t count,
                                 double* HWY_RESTRICT squared_distance) {
   const hn::ScalableTag<double> d;
@@ -221,17 +235,23 @@ void NearestSquaredAnywhereLoop(const grid::OccupancyGrid& map, const double* HW
   for (; i + lanes <= count; i += lanes)
     NearestSquaredAnywhereLanes<kernel>(d, map, endpoint_x, endpoint_y, i, squared_distance);
   const hn::CappedTag<double, 1> d1;
-  for (; i < count; ++i) NearestSquaredAnywhereLanes<kernel>(d1, map, endpoint_x, endpoint_y, i, squared_distance);
+  for (; i < count; ++i)
+    NearestSquaredAnywhereLanes<kernel>(d1, map, endpoint_x, endpoint_y, i, squared_distance);
 }
 
-void NearestSquaredAnywhere(const grid::OccupancyGrid& map, int kernel, const double* HWY_RESTRICT endpoint_x,
+void NearestSquaredAnywhere(const grid::OccupancyGrid& map, int kernel,
+                            const double* HWY_RESTRICT endpoint_x,
                             const double* HWY_RESTRICT endpoint_y, std::size_t count,
                             double* HWY_RESTRICT squared_distance) {
   switch (kernel) {
-    case 0: return NearestSquaredAnywhereLoop<0>(map, endpoint_x, endpoint_y, count, squared_distance);
-    case 1: return NearestSquaredAnywhereLoop<1>(map, endpoint_x, endpoint_y, count, squared_distance);
-    case 2: return NearestSquaredAnywhereLoop<2>(map, endpoint_x, endpoint_y, count, squared_distance);
-    default: return NearestSquaredAnywhereLoop<3>(map, endpoint_x, endpoint_y, count, squared_distance);
+    case 0:
+      return NearestSquaredAnywhereLoop<0>(map, endpoint_x, endpoint_y, count, squared_distance);
+    case 1:
+      return NearestSquaredAnywhereLoop<1>(map, endpoint_x, endpoint_y, count, squared_distance);
+    case 2:
+      return NearestSquaredAnywhereLoop<2>(map, endpoint_x, endpoint_y, count, squared_distance);
+    default:
+      return NearestSquaredAnywhereLoop<3>(map, endpoint_x, endpoint_y, count, squared_distance);
   }
 }
 
@@ -243,7 +263,8 @@ HWY_INLINE void ScoreWeightLanes(D d, const double* HWY_RESTRICT squared_distanc
   const hn::RebindToSigned<D> di;
   const auto d2 = hn::LoadU(d, squared_distance + i);
   const auto matched = hn::Ge(d2, hn::Zero(d));
-  const auto argument = hn::Mul(hn::Mul(d2, hn::Set(d, squared_resolution)), hn::Set(d, inverse_sigma));
+  const auto argument =
+      hn::Mul(hn::Mul(d2, hn::Set(d, squared_resolution)), hn::Set(d, inverse_sigma));
   const auto in_table = hn::And(matched, hn::Lt(argument, hn::Set(d, kExpTableRange)));
   const auto position =
       hn::IfThenElseZero(in_table, hn::Mul(argument, hn::Set(d, kExpTableSize / kExpTableRange)));
@@ -257,7 +278,8 @@ HWY_INLINE void ScoreWeightLanes(D d, const double* HWY_RESTRICT squared_distanc
   hn::StoreU(hn::IfThenElseZero(in_table, value), d, weight + i);
   if (HWY_UNLIKELY(!hn::AllTrue(d, hn::Or(in_table, hn::Not(matched))))) {
     for (std::size_t k = i; k < i + hn::Lanes(d); ++k)
-      if (squared_distance[k] >= 0.0) weight[k] = ExpNegative(squared_distance[k] * squared_resolution * inverse_sigma);
+      if (squared_distance[k] >= 0.0)
+        weight[k] = ExpNegative(squared_distance[k] * squared_resolution * inverse_sigma);
   }
 }
 
@@ -269,7 +291,8 @@ void ScoreWeights(const double* HWY_RESTRICT squared_distance, std::size_t count
   for (; i + lanes <= count; i += lanes)
     ScoreWeightLanes(d, squared_distance, i, squared_resolution, inverse_sigma, weight);
   const hn::CappedTag<double, 1> d1;
-  for (; i < count; ++i) ScoreWeightLanes(d1, squared_distance, i, squared_resolution, inverse_sigma, weight);
+  for (; i < count; ++i)
+    ScoreWeightLanes(d1, squared_distance, i, squared_resolution, inverse_sigma, weight);
 }
 
 }  // namespace HWY_NAMESPACE
@@ -323,8 +346,8 @@ std::vector<Choice> Runnable() {
 #endif
   // Everywhere the instruction set the compiler targets (NEON on 64-bit ARM).
   runnable.push_back({&HWY_STATIC_DISPATCH(NearestSquaredBatch),
-                      &HWY_STATIC_DISPATCH(NearestSquaredAnywhere), &HWY_STATIC_DISPATCH(ScoreWeights),
-                      hwy::TargetName(HWY_STATIC_TARGET)});
+                      &HWY_STATIC_DISPATCH(NearestSquaredAnywhere),
+                      &HWY_STATIC_DISPATCH(ScoreWeights), hwy::TargetName(HWY_STATIC_TARGET)});
   return runnable;
 }
 

@@ -34,7 +34,8 @@ constexpr double TaylorExpNegative(double a) {
 
 constexpr std::array<double, kExpTableSize + 2> MakeExpTable() {
   std::array<double, kExpTableSize + 2> table{};
-  for (int i = 0; i < kExpTableSize + 2; ++i) table[i] = TaylorExpNegative(kExpTableRange * i / kExpTableSize);
+  for (int i = 0; i < kExpTableSize + 2; ++i)
+    table[i] = TaylorExpNegative(kExpTableRange * i / kExpTableSize);
   return table;
 }
 

@@ -105,7 +105,8 @@ TEST_P(BeamKernel, WeightsAreTheScalarExponentials) {
   std::vector<double> weights(squared.size());
   detail::ScoreWeights(squared.data(), squared.size(), 0.0025, 20.0, weights.data());
   for (std::size_t i = 0; i < squared.size(); ++i) {
-    const double expected = squared[i] >= 0.0 ? detail::ExpNegative(squared[i] * 0.0025 * 20.0) : 0.0;
+    const double expected =
+        squared[i] >= 0.0 ? detail::ExpNegative(squared[i] * 0.0025 * 20.0) : 0.0;
     EXPECT_EQ(weights[i], expected) << i;
   }
   EXPECT_EQ(weights[3], std::exp(-20.0));

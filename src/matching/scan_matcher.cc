@@ -127,8 +127,9 @@ void ForEachMatchedBeamScalar(const OccupancyGrid& map, const Pose2& pose, const
 // climber tries is kept. Per heading, the beam endpoints relative to the laser (the four
 // translations of a step share their heading, and a heading the climber moves to was a candidate
 // before); per pose, the nearest-cell search runs several beams per instruction
-// (detail::NearestSquaredBatch), and only beams whose window leaves the endpoint's patch are
-// searched one by one. The arithmetic is the scalar loop's, in the same order: the same bits.
+// (detail::NearestSquaredBatch, one patch lookup per beam), and the beams whose window leaves the
+// endpoint's patch go through detail::NearestSquaredAnywhere (a lookup per cell). The arithmetic
+// is the scalar loop's, in the same order: the same bits.
 class BeamEvaluator {
  public:
   BeamEvaluator(const OccupancyGrid& map, const PreparedScan& scan, const MatcherOptions& options)
@@ -176,8 +177,7 @@ class BeamEvaluator {
   }
 
  private:
-  // Squared distances in cell units per matched beam (negative: no cell), from the vector kernel
-  // and, for the beams whose window leaves the endpoint's patch, the scalar search; padded.
+  // Squared distances in cell units per matched beam (negative: no cell), padded to whole vectors.
   std::span<const double> SquaredDistances(const Pose2& pose) {
     const Point2 origin = LaserOrigin(pose, scan_);
     const double inverse_resolution = 1.0 / map_.resolution();
