@@ -1,14 +1,17 @@
 #pragma once
 // Patches are allocated and freed at a high rate (a particle copies every shared patch it writes;
 // a worker copies and diffs them every scan), and glibc's allocator spends much of its time on
-// such 8 KiB blocks (bin scans and consolidation). NewPatch() takes the patch's block from a
-// per-thread free list; the block goes back to the list of the thread that drops the last strong
-// reference. The control block is allocated apart, so that weak references (a worker's patch
-// cache holds them) keep only it alive, not the 8 KiB. Each list keeps at most kPatchPoolBlocks
-// blocks and gives the rest back to the system.
+// such 8 KiB blocks (bin scans and consolidation). NewPatch() takes the patch's block from one
+// process-wide free list, and the last strong reference gives it back there. The control block is
+// allocated apart, so that weak references (a worker's patch cache holds them) keep only it alive,
+// not the 8 KiB. The list keeps at most kPatchPoolBlocks blocks and gives the rest back to the
+// system. One list for all threads (not one per thread): with matching threads, patches are
+// copied on every thread but freed on the one that resamples, so per-thread lists left one thread
+// allocating from glibc while another held 16 MiB of idle blocks (8 MB more peak memory at N = 30).
 
 #include <cstddef>
 #include <memory>
+#include <mutex>
 #include <new>
 #include <vector>
 
@@ -16,7 +19,7 @@
 
 namespace dgmap::grid {
 
-inline constexpr std::size_t kPatchPoolBlocks = 2048;  // 16 MiB per thread at most
+inline constexpr std::size_t kPatchPoolBlocks = 2048;  // 16 MiB at most
 
 namespace detail {
 
@@ -24,36 +27,47 @@ class PatchBlocks {
  public:
   ~PatchBlocks() {
     for (void* block : free_) Delete(block);
-    Gone() = true;  // blocks freed later on this thread (at its exit) go straight back
+    Gone() = true;  // blocks freed later (by static objects at exit) go straight back
   }
   static void* Take() {
-    if (Gone()) return New();
-    std::vector<void*>& free = ForThisThread().free_;
-    if (free.empty()) return New();
-    void* block = free.back();
-    free.pop_back();
-    return block;
+    if (!Gone()) {
+      PatchBlocks& pool = Instance();
+      std::lock_guard lock(pool.mutex_);
+      if (!pool.free_.empty()) {
+        void* block = pool.free_.back();
+        pool.free_.pop_back();
+        return block;
+      }
+    }
+    return New();
   }
   static void Give(void* block) {
-    if (Gone()) return Delete(block);
-    std::vector<void*>& free = ForThisThread().free_;
-    if (free.size() >= kPatchPoolBlocks) return Delete(block);
-    free.push_back(block);
+    if (!Gone()) {
+      PatchBlocks& pool = Instance();
+      std::lock_guard lock(pool.mutex_);
+      if (pool.free_.size() < kPatchPoolBlocks) {
+        pool.free_.push_back(block);  // never reallocates: reserved
+        return;
+      }
+    }
+    Delete(block);
   }
 
  private:
+  PatchBlocks() { free_.reserve(kPatchPoolBlocks); }
   static void* New() { return ::operator new (sizeof(Patch), std::align_val_t{alignof(Patch)}); }
   static void Delete(void* block) { ::operator delete (block, std::align_val_t{alignof(Patch)}); }
-  static PatchBlocks& ForThisThread() {
-    thread_local PatchBlocks list;
-    return list;
+  static PatchBlocks& Instance() {
+    static PatchBlocks pool;
+    return pool;
   }
-  // Trivially destructible, so it can still be read after the list is gone.
+  // Trivially destructible, so it can still be read after the pool is gone.
   static bool& Gone() {
-    thread_local bool gone = false;
+    static bool gone = false;
     return gone;
   }
 
+  std::mutex mutex_;
   std::vector<void*> free_;
 };
 
