@@ -47,15 +47,23 @@ HWY_INLINE hn::Vec<D> CellFloor(D d, hn::Vec<D> v) {
   return hn::Floor(hn::Min(hn::Max(v, hn::Neg(limit)), limit));
 }
 
-// The cells' positions relative to the table's corner (integral doubles, exact below 2^53).
+// An endpoint coordinate (cell units) to its position inside its cell (as the scalar search
+// computes it) and its cell's coordinate relative to the table's corner (an integral double).
 template <class D>
-HWY_INLINE hn::Vec<D> TableX(D d, const grid::OccupancyGrid& map, hn::Vec<D> cell_x) {
-  return hn::Sub(cell_x, hn::Set(d, double{grid::kPatchSize} * map.origin_x()));
+HWY_INLINE void SplitCoordinate(D d, hn::Vec<D> coordinate, int table_origin, hn::Vec<D>& fraction,
+                                hn::Vec<D>& table) {
+  const auto cell = CellFloor(d, coordinate);
+  fraction = hn::Sub(coordinate, cell);
+  table = hn::Sub(cell, hn::Set(d, double{grid::kPatchSize} * table_origin));
 }
+
+// The nearest squared distance found, or −1 when no cell was occupied.
 template <class D>
-HWY_INLINE hn::Vec<D> TableY(D d, const grid::OccupancyGrid& map, hn::Vec<D> cell_y) {
-  return hn::Sub(cell_y, hn::Set(d, double{grid::kPatchSize} * map.origin_y()));
+HWY_INLINE hn::Vec<D> FoundOrMinusOne(D d, hn::Vec<D> best) {
+  return hn::IfThenElse(hn::Eq(best, hn::Set(d, std::numeric_limits<double>::infinity())),
+                        hn::Set(d, -1.0), best);
 }
+
 // A cell's coordinate inside its patch, from a table coordinate.
 template <class D>
 HWY_INLINE hn::Vec<D> Local(D d, hn::Vec<D> table) {
@@ -129,16 +137,12 @@ HWY_INLINE void NearestSquaredLanes(D d, const grid::OccupancyGrid& map, const E
                                     std::size_t i, double* HWY_RESTRICT squared_distance) {
   const hn::RebindToSigned<D> di;
   const hn::RebindToUnsigned<D> du;
-  // Endpoints in cell units, their cells and the position inside the cell; the same operations
-  // as the scalar search.
+  // Endpoints in cell units (the scalar search's ox + range · direction).
   const auto ex = hn::Add(hn::Set(d, batch.origin_x), hn::LoadU(d, batch.offset_x + i));
   const auto ey = hn::Add(hn::Set(d, batch.origin_y), hn::LoadU(d, batch.offset_y + i));
-  const auto cell_x = CellFloor(d, ex);
-  const auto cell_y = CellFloor(d, ey);
-  const auto fx = hn::Sub(ex, cell_x);
-  const auto fy = hn::Sub(ey, cell_y);
-  const auto table_x = TableX(d, map, cell_x);
-  const auto table_y = TableY(d, map, cell_y);
+  hn::Vec<D> fx, fy, table_x, table_y;
+  SplitCoordinate(d, ex, map.origin_x(), fx, table_x);
+  SplitCoordinate(d, ey, map.origin_y(), fy, table_y);
   // The window lies in the endpoint's patch when its cell is at least `kernel` from the edges.
   const auto local_x = Local(d, table_x);
   const auto local_y = Local(d, table_y);
@@ -159,10 +163,9 @@ HWY_INLINE void NearestSquaredLanes(D d, const grid::OccupancyGrid& map, const E
       best = Nearer(d, cell, relative_x, relative_y, best);
     }
   }
-  auto result = hn::IfThenElse(hn::Eq(best, hn::Set(d, std::numeric_limits<double>::infinity())),
-                               hn::Set(d, -1.0), best);
-  result = hn::IfThenElse(hn::Not(within), hn::Set(d, kWindowLeavesPatch), result);
-  hn::StoreU(result, d, squared_distance + i);
+  hn::StoreU(
+      hn::IfThenElse(hn::Not(within), hn::Set(d, kWindowLeavesPatch), FoundOrMinusOne(d, best)), d,
+      squared_distance + i);
 }
 
 // One vector of endpoints (cell units) whose windows may span patches: a lookup per cell.
@@ -172,14 +175,9 @@ HWY_INLINE void NearestSquaredAnywhereLanes(D d, const grid::OccupancyGrid& map,
                                             const double* HWY_RESTRICT endpoint_y, std::size_t i,
                                             double* HWY_RESTRICT squared_distance) {
   const hn::RebindToUnsigned<D> du;
-  const auto ex = hn::LoadU(d, endpoint_x + i);
-  const auto ey = hn::LoadU(d, endpoint_y + i);
-  const auto cell_x = CellFloor(d, ex);
-  const auto cell_y = CellFloor(d, ey);
-  const auto fx = hn::Sub(ex, cell_x);
-  const auto fy = hn::Sub(ey, cell_y);
-  const auto table_x = TableX(d, map, cell_x);
-  const auto table_y = TableY(d, map, cell_y);
+  hn::Vec<D> fx, fy, table_x, table_y;
+  SplitCoordinate(d, hn::LoadU(d, endpoint_x + i), map.origin_x(), fx, table_x);
+  SplitCoordinate(d, hn::LoadU(d, endpoint_y + i), map.origin_y(), fy, table_y);
   const std::uint64_t* cells = &kZeroCells[kZeroReach];
   auto best = hn::Set(d, std::numeric_limits<double>::infinity());
   for (int dy = -kernel; dy <= kernel; ++dy) {
@@ -192,9 +190,7 @@ HWY_INLINE void NearestSquaredAnywhereLanes(D d, const grid::OccupancyGrid& map,
       best = Nearer(d, hn::GatherOffset(du, cells, offset), relative_x, relative_y, best);
     }
   }
-  const auto result = hn::IfThenElse(
-      hn::Eq(best, hn::Set(d, std::numeric_limits<double>::infinity())), hn::Set(d, -1.0), best);
-  hn::StoreU(result, d, squared_distance + i);
+  hn::StoreU(FoundOrMinusOne(d, best), d, squared_distance + i);
 }
 
 template <int kernel>
