@@ -142,11 +142,41 @@ TEST(PatchPool, NewPatchesAreEmptyOrCopiesAndBlocksAreReused) {
   EXPECT_EQ(next->at(3, 4).hits, 0);
 }
 
-TEST(PatchPool, PatchesMayBeFreedOnAnotherThread) {
+TEST(PatchPool, PatchesFreedOnAnotherThreadServeThisOne) {
   std::vector<std::shared_ptr<Patch>> patches;
   for (int i = 0; i < 100; ++i) patches.push_back(NewPatch());
-  std::thread([&] { patches.clear(); }).join();  // into that thread's list, freed at its exit
-  EXPECT_EQ(NewPatch()->at(0, 0).visits, 0);
+  const Patch* last = patches.back().get();
+  std::thread([&] { patches.clear(); }).join();  // into the one list, the last freed on top
+  const std::shared_ptr<Patch> reused = NewPatch();
+  EXPECT_EQ(reused.get(), last);
+  EXPECT_EQ(reused->at(0, 0).visits, 0);
+}
+
+// The address table the matcher gathers from follows every change of the patch table: new
+// patches, growth on every side, copy-on-write clones and adopted patches.
+TEST(OccupancyGrid, PatchAddressesFollowThePatchTable) {
+  OccupancyGrid grid(SmallGrid());
+  const auto check = [](const OccupancyGrid& g) {
+    for (int row = 0; row < g.height(); ++row) {
+      for (int column = 0; column < g.width(); ++column) {
+        const auto address = g.patch_addresses()[row * g.width() + column];
+        const auto shared = g.SharedPatch(g.origin_x() + column, g.origin_y() + row);
+        ASSERT_EQ(address, reinterpret_cast<std::uintptr_t>(shared.get())) << row << ", " << column;
+      }
+    }
+  };
+  grid.AddHit({0.1, 0.1});
+  grid.AddHit({-30.0, 25.0});  // grows the table left and up
+  grid.AddHit({40.0, -35.0});  // right and down
+  check(grid);
+  const OccupancyGrid copy = grid;  // shares every patch
+  grid.AddHit({0.2, 0.1});          // clones the patch at the origin
+  EXPECT_NE(grid.FindPatch(0, 0), copy.FindPatch(0, 0));
+  check(grid);
+  check(copy);
+  grid.AdoptPatch(5, 5, NewPatch());
+  check(grid);
+  EXPECT_NE(grid.FindPatch(5, 5), nullptr);
 }
 
 }  // namespace
