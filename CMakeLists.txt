@@ -11,6 +11,18 @@ endif()
 
 option(DGMAP_WITH_ROS "Build the ROS 1 bag reader and node when Debian's ROS packages are found" ON)
 
+# libFuzzer targets (fuzz/, scripts/fuzz): Clang only; the libraries are built with coverage
+# instrumentation, ASan and UBSan. Build only the fuzz_* targets of such a tree.
+option(DGMAP_FUZZ "Build the libFuzzer targets of fuzz/ (needs Clang)" OFF)
+if(DGMAP_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "DGMAP_FUZZ needs Clang: -DCMAKE_CXX_COMPILER=clang++-14")
+  endif()
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=all
+                      -fno-omit-frame-pointer -g1)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
 # Warnings as errors on our own targets only (dependencies' headers are system includes).
 add_library(dgmap_warnings INTERFACE)
 target_compile_options(dgmap_warnings INTERFACE -Wall -Wextra -Wpedantic -Werror)
@@ -59,3 +71,4 @@ add_subdirectory(src/transport)
 add_subdirectory(src/apps)
 add_subdirectory(src/ros)
 add_subdirectory(bench)
+add_subdirectory(fuzz)

@@ -4,7 +4,7 @@ JOBS ?= $(shell nproc)
 # ROS tools and CMake's catkin lookup need Debian's python, not a pyenv one.
 export PATH := /usr/bin:$(PATH)
 
-.PHONY: all deps build demo test bench clean format
+.PHONY: all deps build demo test fuzz bench clean format
 
 all: build
 
@@ -21,6 +21,12 @@ demo: build
 test: build
 	scripts/run-tests $(BUILD)
 
+# Each libFuzzer target for FUZZ_SECONDS (build-fuzz, Clang).
+FUZZ_SECONDS ?= 600
+fuzz:
+	scripts/install-deps --fuzz
+	scripts/fuzz $(FUZZ_SECONDS)
+
 bench: build
 	scripts/bench $(BUILD)
 
@@ -28,4 +34,4 @@ format:
 	clang-format -i $$(git ls-files '*.h' '*.cc')
 
 clean:
-	rm -rf $(BUILD) out
+	rm -rf $(BUILD) build-fuzz out

@@ -3,6 +3,7 @@
 #include <bzlib.h>
 #include <roslz4/lz4s.h>
 
+#include <algorithm>
 #include <cstdint>
 #include <cstring>
 #include <fstream>
@@ -25,6 +26,7 @@ constexpr std::uint8_t kChunk = 0x05;
 constexpr std::uint8_t kChunkInfo = 0x06;
 constexpr std::uint8_t kConnection = 0x07;
 constexpr std::string_view kMagic = "#ROSBAG V2.0\n";
+constexpr std::string_view kMagic12 = "#ROSBAG V1.2";
 // rosbag writes chunks of about 768 KB; a message may make one larger. A size beyond this is a
 // damaged field, and allocating it would be the next failure.
 constexpr std::uint32_t kMaxChunkBytes = 1u << 28;
@@ -47,8 +49,17 @@ class Checker {
   }
 
   void Run() {
-    // Not a bag of format 2.0 (or too short to tell): rosbag decides and names the problem.
-    if (size_ < kMagic.size() || Bytes(0, kMagic.size(), "the format line") != kMagic) return;
+    // rosbag takes the format from the first line with sscanf("#ROS%s V%d.%d") into a 100-byte
+    // buffer: a longer word overflows it, and "#ROSBAG V2.0junk" passes for 2.0 with the records
+    // starting after the next newline (the fuzzer found one that made rosbag allocate 1.8 GB).
+    // Not "#ROS" at all: rosbag refuses the file itself. Otherwise only the lines that real bags
+    // have pass; format 1.2 is left to rosbag.
+    if (size_ < 4 || Bytes(0, 4, "the format line") != "#ROS") return;
+    const std::string start = Bytes(0, std::min<std::uint64_t>(size_, 64), "the format line");
+    const std::string_view line = std::string_view(start).substr(0, start.find('\n'));
+    if (line == kMagic12) return;
+    Require(start.size() >= kMagic.size() && start.substr(0, kMagic.size()) == kMagic, 0,
+            "the first line is neither '#ROSBAG V2.0' nor '#ROSBAG V1.2'");
     std::uint64_t position = kMagic.size();
     const Fields header = HeaderAt(position, "the bag header");
     Require(Op(header, position) == kBagHeader, position, "the bag header record is not one");
@@ -134,7 +145,13 @@ class Checker {
       const std::string_view field = header.substr(offset, length);
       const std::size_t equals = field.find('=');
       Require(equals != std::string_view::npos, at, "a header field has no '='");
-      fields.emplace(std::string(field.substr(0, equals)), std::string(field.substr(equals + 1)));
+      // ros::Header keeps the last of two fields of one name, a map here the first: a bag with
+      // both would be checked with other values than rosbag reads (the fuzzer found one).
+      Require(
+          fields
+              .emplace(std::string(field.substr(0, equals)), std::string(field.substr(equals + 1)))
+              .second,
+          at, "a header field appears twice");
       offset += length;
     }
     return fields;
@@ -165,6 +182,7 @@ class Checker {
             "the chunk claims more than 256 MiB");
     std::string data = Bytes(data_at, stored, "a chunk");
     std::string chunk;
+    bool compression_known = true;
     if (compression->second == "none") {
       Require(size == stored, at,
               "an uncompressed chunk whose size field differs from its data length");
@@ -182,12 +200,15 @@ class Checker {
               "the chunk decompresses to " + std::to_string(produced) + " bytes, its header says " +
                   std::to_string(size));
     } else {
-      return;  // rosbag rejects an unknown compression itself
+      // rosbag rejects an unknown compression when it reads the chunk's messages, but it reads
+      // the index records after the chunk when it opens the bag: those are still checked (the
+      // fuzzer found a bag whose "lz3" chunk hid a damaged index record).
+      compression_known = false;
     }
     // Every record of the chunk must lie inside it.
     std::map<std::uint32_t, std::uint8_t> records;  // offset → op
     std::uint64_t offset = 0;
-    while (offset < chunk.size()) {
+    while (compression_known && offset < chunk.size()) {
       const std::string_view rest = std::string_view(chunk).substr(offset);
       if (rest.size() < 4)
         Fail(at, "a record in the chunk is cut off at offset " + std::to_string(offset));
@@ -213,7 +234,7 @@ class Checker {
       const auto count = Field<std::uint32_t>(fields, "count", position);
       const std::uint64_t entries_at = DataStart(position);
       const std::string entries = Bytes(entries_at, 12ull * count, "an index record");
-      for (std::uint32_t k = 0; k < count; ++k) {
+      for (std::uint32_t k = 0; compression_known && k < count; ++k) {
         const auto entry = Decode<std::uint32_t>(std::string_view(entries).substr(12 * k + 8, 4));
         const auto record = records.find(entry);
         if (record == records.end() || record->second != kMessageData)

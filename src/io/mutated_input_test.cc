@@ -4,6 +4,7 @@
 // exact message, are in carmen_reader_test.cc and bag_reader_test.cc; this is the sweep between
 // them.
 
+#include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -286,6 +287,79 @@ TEST(MutatedInput, DamagedIndexAndArrayLengthAreNamed) {
           << error.what();
     }
   }
+}
+
+// What the bag_reader fuzzer found (fuzz/corpus/bag_reader/regression-*), one test each.
+std::string ErrorReading(const std::filesystem::path& path) {
+  try {
+    ReadLog(path, {});
+  } catch (const InputError& error) {
+    return error.what();
+  }
+  return "(read without an error)";
+}
+
+// rosbag reads the index records after every chunk when it opens a bag, whatever the chunk's
+// compression; the check returned early on an unknown compression, and rosbag then parsed a
+// damaged index record header past its buffer.
+TEST(MutatedInput, UnknownCompressionDoesNotHideADamagedIndexRecord) {
+  ScratchDirectory directory;
+  WriteBag(directory / "base.bag", ra::TestBagWriter::Compression::kNone);
+  std::string bytes = testing::ReadFile(directory / "base.bag");
+  const std::size_t compression = bytes.find("compression=none");
+  ASSERT_NE(compression, std::string::npos);
+  bytes.replace(compression, 16, "compression=zzzz");
+  // The first index record's op field: its length becomes far larger than its header.
+  const std::size_t op = bytes.find(std::string("\x04\0\0\0op=\x04", 8));
+  ASSERT_NE(op, std::string::npos);
+  bytes.replace(op, 4, U32(0x000F0000u));
+  const std::filesystem::path path = directory / "damaged.bag";
+  testing::WriteFile(path, bytes);
+  EXPECT_THAT(ErrorReading(path),
+              ::testing::MatchesRegex(".*damaged.bag: byte [0-9]+: a header field runs past its "
+                                      "header \\(damaged bag\\?\\)"));
+}
+
+// rosbag takes the format from the first line with sscanf("#ROS%s V%d.%d") into a 100-byte
+// buffer: "#ROSBAG V2.0t…" passed for 2.0 (with the records after the next newline: a 1.8 GB
+// allocation from 69 bytes), and a long word overflows the buffer.
+TEST(MutatedInput, OnlyRealVersionLinesReachRosbag) {
+  ScratchDirectory directory;
+  WriteBag(directory / "base.bag", ra::TestBagWriter::Compression::kNone);
+  const std::string base = testing::ReadFile(directory / "base.bag");
+  const std::filesystem::path path = directory / "damaged.bag";
+  const std::string expected =
+      "damaged.bag: byte 0: the first line is neither '#ROSBAG V2.0' nor '#ROSBAG V1.2' (damaged "
+      "bag?)";
+  std::string bytes = base;
+  bytes[12] = 't';
+  testing::WriteFile(path, bytes);
+  EXPECT_THAT(ErrorReading(path), ::testing::HasSubstr(expected));
+  testing::WriteFile(path, "#ROS" + std::string(300, 'A') + " V2.0\n" + base.substr(13));
+  EXPECT_THAT(ErrorReading(path), ::testing::HasSubstr(expected));
+}
+
+// Two header fields of one name: rosbag keeps the last, the check kept the first, so it checked
+// other offsets than rosbag then read. The bag header record (at byte 13) is padded: a second
+// index_pos field is put into its header and taken out of its padding, so nothing else moves.
+TEST(MutatedInput, HeaderFieldTwiceIsRefused) {
+  ScratchDirectory directory;
+  WriteBag(directory / "base.bag", ra::TestBagWriter::Compression::kNone);
+  std::string bytes = testing::ReadFile(directory / "base.bag");
+  std::uint32_t header_length = 0, data_length = 0;
+  std::memcpy(&header_length, bytes.data() + 13, 4);
+  std::memcpy(&data_length, bytes.data() + 17 + header_length, 4);
+  const std::string field = U32(18) + "index_pos=" + std::string(8, '\x7f');
+  ASSERT_GE(data_length, field.size());
+  bytes.replace(17 + header_length, 4, U32(data_length - static_cast<std::uint32_t>(field.size())));
+  bytes.insert(17 + header_length, field);
+  bytes.replace(13, 4, U32(header_length + static_cast<std::uint32_t>(field.size())));
+  bytes.erase(21 + header_length + field.size(), field.size());  // from the padding
+  ASSERT_EQ(bytes.size(), testing::ReadFile(directory / "base.bag").size());
+  const std::filesystem::path path = directory / "damaged.bag";
+  testing::WriteFile(path, bytes);
+  EXPECT_THAT(ErrorReading(path),
+              ::testing::HasSubstr("damaged.bag: byte 13: a header field appears twice"));
 }
 #endif
 
