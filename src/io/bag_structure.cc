@@ -72,6 +72,10 @@ class Checker {
     for (std::uint32_t i = 0; i < connections; ++i) {
       const Fields fields = HeaderAt(position, "a connection record");
       Require(Op(fields, position) == kConnection, position, "expected a connection record");
+      // rosbag parses the record's data as a header too (topic, type, md5sum, definition): the
+      // fuzzer found a damaged field length there read past rosbag's buffer.
+      const std::uint64_t data_length_at = DataStart(position) - 4;
+      HeaderAt(data_length_at, "a connection header");
       position = RecordEnd(position);
     }
     struct ChunkInfo {

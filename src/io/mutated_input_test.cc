@@ -320,6 +320,23 @@ TEST(MutatedInput, UnknownCompressionDoesNotHideADamagedIndexRecord) {
                                       "header \\(damaged bag\\?\\)"));
 }
 
+// rosbag parses a connection record's data as a header (topic, type, md5sum, definition); a
+// field length there was not checked and rosbag read past its buffer.
+TEST(MutatedInput, DamagedConnectionHeaderIsNamed) {
+  ScratchDirectory directory;
+  WriteBag(directory / "base.bag", ra::TestBagWriter::Compression::kBz2);
+  std::string bytes = testing::ReadFile(directory / "base.bag");
+  // The connection records at index_pos are the last ones in the file.
+  const std::size_t md5sum = bytes.rfind("md5sum=");
+  ASSERT_NE(md5sum, std::string::npos);
+  bytes.replace(md5sum - 4, 4, U32(0x00010000u));
+  const std::filesystem::path path = directory / "damaged.bag";
+  testing::WriteFile(path, bytes);
+  EXPECT_THAT(ErrorReading(path),
+              ::testing::MatchesRegex(".*damaged.bag: byte [0-9]+: a header field runs past its "
+                                      "header \\(damaged bag\\?\\)"));
+}
+
 // rosbag takes the format from the first line with sscanf("#ROS%s V%d.%d") into a 100-byte
 // buffer: "#ROSBAG V2.0t…" passed for 2.0 (with the records after the next newline: a 1.8 GB
 // allocation from 69 bytes), and a long word overflows the buffer.
