@@ -11,6 +11,23 @@ endif()
 
 option(DGMAP_WITH_ROS "Build the ROS 1 bag reader and node when Debian's ROS packages are found" ON)
 
+# Sanitizer builds (scripts/test-sanitize, `make test-sanitize`): every target of the tree, our
+# libraries and tests and the `dgmap` the tests spawn, is instrumented. GCC or Clang.
+set(DGMAP_SANITIZE "" CACHE STRING "Instrument the build: address (ASan + UBSan) or thread (TSan)")
+set_property(CACHE DGMAP_SANITIZE PROPERTY STRINGS "" address thread)
+if(DGMAP_SANITIZE STREQUAL "address")
+  add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=all
+                      -fno-omit-frame-pointer -g1)
+  add_link_options(-fsanitize=address,undefined)
+elseif(DGMAP_SANITIZE STREQUAL "thread")
+  # GCC warns that TSan does not model std::atomic_thread_fence (grid/occupancy_grid.cc's
+  # copy-on-write uses one); a warning here, not an error: a race TSan reports there is checked.
+  add_compile_options(-fsanitize=thread -fno-omit-frame-pointer -g1 -Wno-error=tsan)
+  add_link_options(-fsanitize=thread)
+elseif(NOT DGMAP_SANITIZE STREQUAL "")
+  message(FATAL_ERROR "DGMAP_SANITIZE must be address or thread, not '${DGMAP_SANITIZE}'")
+endif()
+
 # libFuzzer targets (fuzz/, scripts/fuzz): Clang only; the libraries are built with coverage
 # instrumentation, ASan and UBSan. Build only the fuzz_* targets of such a tree.
 option(DGMAP_FUZZ "Build the libFuzzer targets of fuzz/ (needs Clang)" OFF)
@@ -41,7 +58,9 @@ function(dgmap_test name)
     DGMAP_DEFAULT_DATASETS="${DGMAP_DATASETS_DIR}"
     DGMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
     DGMAP_BINARY_DIR="${PROJECT_BINARY_DIR}")
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES ENVIRONMENT "DGMAP_DATASETS=${DGMAP_DATASETS_DIR}")
+  # Each test is labelled with its executable's name (ctest -L io_test; scripts/test-sanitize).
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60
+    PROPERTIES ENVIRONMENT "DGMAP_DATASETS=${DGMAP_DATASETS_DIR}" LABELS ${name})
 endfunction()
 include(GoogleTest)
 

@@ -4,7 +4,7 @@ JOBS ?= $(shell nproc)
 # ROS tools and CMake's catkin lookup need Debian's python, not a pyenv one.
 export PATH := /usr/bin:$(PATH)
 
-.PHONY: all deps build demo test fuzz bench clean format
+.PHONY: all deps build demo test test-sanitize fuzz bench clean format
 
 all: build
 
@@ -21,6 +21,10 @@ demo: build
 test: build
 	scripts/run-tests $(BUILD)
 
+# ASan + UBSan and TSan trees (build-asan, build-tsan) and the tests that run under them.
+test-sanitize: deps
+	scripts/test-sanitize
+
 # Each libFuzzer target for FUZZ_SECONDS (build-fuzz, Clang).
 FUZZ_SECONDS ?= 600
 fuzz:
@@ -34,4 +38,4 @@ format:
 	clang-format -i $$(git ls-files '*.h' '*.cc')
 
 clean:
-	rm -rf $(BUILD) build-fuzz out
+	rm -rf $(BUILD) build-asan build-tsan build-fuzz out
