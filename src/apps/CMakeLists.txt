@@ -18,3 +18,6 @@ add_dependencies(run_command_test dgmap)
 # The simulator issue's acceptance (office, N = 30), through the program: simulate, run, eval.
 dgmap_test(office_accuracy_test SOURCES office_accuracy_test.cc LIBS dgmap_report dgmap_eval)
 add_dependencies(office_accuracy_test dgmap)
+
+dgmap_test(keygen_command_test SOURCES keygen_command_test.cc LIBS dgmap_security)
+add_dependencies(keygen_command_test dgmap)
