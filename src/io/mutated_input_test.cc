@@ -299,6 +299,16 @@ std::string ErrorReading(const std::filesystem::path& path) {
   return "(read without an error)";
 }
 
+// Writes `bytes` as damaged.bag in `directory`: reading it must fail naming a header field that
+// runs past its header.
+void ExpectFieldPastItsHeader(const ScratchDirectory& directory, const std::string& bytes) {
+  const std::filesystem::path path = directory / "damaged.bag";
+  testing::WriteFile(path, bytes);
+  EXPECT_THAT(ErrorReading(path),
+              ::testing::MatchesRegex(".*damaged.bag: byte [0-9]+: a header field runs past its "
+                                      "header \\(damaged bag\\?\\)"));
+}
+
 // rosbag reads the index records after every chunk when it opens a bag, whatever the chunk's
 // compression; the check returned early on an unknown compression, and rosbag then parsed a
 // damaged index record header past its buffer.
@@ -313,11 +323,7 @@ TEST(MutatedInput, UnknownCompressionDoesNotHideADamagedIndexRecord) {
   const std::size_t op = bytes.find(std::string("\x04\0\0\0op=\x04", 8));
   ASSERT_NE(op, std::string::npos);
   bytes.replace(op, 4, U32(0x000F0000u));
-  const std::filesystem::path path = directory / "damaged.bag";
-  testing::WriteFile(path, bytes);
-  EXPECT_THAT(ErrorReading(path),
-              ::testing::MatchesRegex(".*damaged.bag: byte [0-9]+: a header field runs past its "
-                                      "header \\(damaged bag\\?\\)"));
+  ExpectFieldPastItsHeader(directory, bytes);
 }
 
 // rosbag parses a connection record's data as a header (topic, type, md5sum, definition); a
@@ -330,11 +336,7 @@ TEST(MutatedInput, DamagedConnectionHeaderIsNamed) {
   const std::size_t md5sum = bytes.rfind("md5sum=");
   ASSERT_NE(md5sum, std::string::npos);
   bytes.replace(md5sum - 4, 4, U32(0x00010000u));
-  const std::filesystem::path path = directory / "damaged.bag";
-  testing::WriteFile(path, bytes);
-  EXPECT_THAT(ErrorReading(path),
-              ::testing::MatchesRegex(".*damaged.bag: byte [0-9]+: a header field runs past its "
-                                      "header \\(damaged bag\\?\\)"));
+  ExpectFieldPastItsHeader(directory, bytes);
 }
 
 // rosbag takes the format from the first line with sscanf("#ROS%s V%d.%d") into a 100-byte
