@@ -26,8 +26,10 @@ volatile int largest = INT_MAX;
 
 #ifdef DGMAP_CANARY_ADDRESS
 // volatile and noinline: the compiler must not see through the errors and drop them.
+// The block's size comes from a volatile too: with a size it can see, UBSan's object-size check
+// reports the read before ASan does.
 [[gnu::noinline]] int ReadPastTheEnd(int index) {
-  int* block = new int[4]{1, 2, 3, 4};
+  int* block = new int[static_cast<std::size_t>(four)]();
   const int value = block[index];
   delete[] block;
   return value;
