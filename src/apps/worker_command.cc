@@ -12,7 +12,7 @@
 #include <spdlog/spdlog.h>
 
 #include "apps/command.h"
-#include "transport/sockets.h"
+#include "transport/link.h"
 #include "transport/worker_server.h"
 
 namespace dgmap::apps {

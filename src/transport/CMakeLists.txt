@@ -21,16 +21,22 @@ target_link_libraries(dgmap_wire_proto PUBLIC protobuf::libprotobuf)
 
 add_library(dgmap_transport
   accounting.cc
+  codec.cc
   keyed_map.cc
+  link.cc
   patch_cache.cc
+  patch_sync.cc
   sockets.cc
   stateful_backend.cc
   stateless_backend.cc
+  thread_pool.cc
   thread_team.cc
   threads_backend.cc
+  validate.cc
   wire_codec.cc
   worker_process.cc
-  worker_server.cc)
+  worker_server.cc
+  worker_session.cc)
 target_link_libraries(dgmap_transport
   PUBLIC dgmap_filter dgmap_wire_proto cppzmq nlohmann_json::nlohmann_json Threads::Threads
   PRIVATE zstd::libzstd_shared spdlog::spdlog dgmap_warnings)
@@ -39,5 +45,6 @@ target_link_libraries(dgmap_app_libraries INTERFACE dgmap_transport)
 # The shared back-end suite and the robustness tests start real `dgmap worker` processes.
 dgmap_test(transport_test
   SOURCES backend_suite_test.cc cli_test.cc keyed_map_test.cc robustness_test.cc wire_codec_test.cc
+    worker_session_test.cc
   LIBS dgmap_transport dgmap_io spdlog::spdlog)
 add_dependencies(transport_test dgmap)

@@ -8,7 +8,7 @@
 #include <vector>
 
 #include "grid/occupancy_grid.h"
-#include "transport/messages.h"
+#include "transport/codec.h"
 
 namespace dgmap::transport {
 

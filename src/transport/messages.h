@@ -13,57 +13,10 @@
 #include "geometry/laser_scan.h"
 #include "grid/occupancy_grid.h"
 #include "matching/scan_matcher.h"
+#include "transport/codec.h"
+#include "transport/validate.h"
 
 namespace dgmap::transport {
-
-inline constexpr std::uint32_t kProtocolVersion = 1;
-
-// A patch's wire name: where it is and which (processed scan, slot) wrote it last. Processing is
-// deterministic, so one name stands for one content on every computer.
-struct PatchKey {
-  std::uint64_t sequence = 0;
-  std::uint32_t slot = 0;
-  std::int32_t px = 0;
-  std::int32_t py = 0;
-  friend bool operator==(const PatchKey&, const PatchKey&) = default;
-};
-
-struct PatchKeyHash {
-  std::size_t operator()(const PatchKey& key) const {
-    std::uint64_t h = key.sequence * 0x9e3779b97f4a7c15ULL;
-    h ^= (static_cast<std::uint64_t>(key.slot) << 1) + 0x632be59bd9b4e019ULL + (h << 6) + (h >> 2);
-    h ^= (static_cast<std::uint64_t>(static_cast<std::uint32_t>(key.px)) << 32 |
-          static_cast<std::uint32_t>(key.py)) +
-         0x85ebca6b + (h << 6) + (h >> 2);
-    return static_cast<std::size_t>(h ^ (h >> 29));
-  }
-};
-
-struct CellChange {
-  std::uint16_t index = 0;  // y * 32 + x inside the patch
-  grid::Cell cell;
-};
-
-// Cells to write into a patch: into the receiver's current patch at the key's position
-// (relative) or into an empty one.
-struct PatchContent {
-  PatchKey key;
-  bool relative = false;
-  std::vector<CellChange> cells;  // increasing index
-};
-
-struct PatchBundle {
-  std::vector<std::vector<PatchKey>> maps;  // patch tables
-  std::vector<PatchContent> contents;
-};
-
-struct MapBounds {
-  int origin_x = 0;
-  int origin_y = 0;
-  int width = 0;
-  int height = 0;
-  friend bool operator==(const MapBounds&, const MapBounds&) = default;
-};
 
 struct WorkerLoad {
   double busy_seconds = 0.0;
@@ -89,11 +42,6 @@ struct WorkPackage {
   // slots[i] at step s (maps[i] is then empty), so that it need not be named again.
   std::vector<std::uint64_t> bases;
 };
-
-// A pose as steps of its coordinates' bits from another pose (see WorkReply.pose_step).
-using PoseStep = std::array<std::int64_t, 3>;
-PoseStep StepBetween(const geometry::Pose2& from, const geometry::Pose2& to);
-geometry::Pose2 ApplyStep(const geometry::Pose2& from, const PoseStep& step);
 
 struct WorkReply {
   std::uint64_t step = 0;

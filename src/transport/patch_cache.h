@@ -13,7 +13,7 @@
 #include <unordered_map>
 
 #include "grid/occupancy_grid.h"
-#include "transport/messages.h"
+#include "transport/codec.h"
 
 namespace dgmap::transport {
 

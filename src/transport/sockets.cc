@@ -61,13 +61,6 @@ std::optional<std::vector<zmq::message_t>> ReceiveNow(zmq::socket_t& socket) {
   return parts;
 }
 
-std::string EndpointHost(std::string_view endpoint) {
-  const auto scheme = endpoint.find("://");
-  if (scheme == std::string_view::npos) return "";
-  std::string_view rest = endpoint.substr(scheme + 3);
-  const auto colon = rest.rfind(':');
-  return std::string(colon == std::string_view::npos ? rest : rest.substr(0, colon));
-}
 
 double ProcessCpuSeconds() {
   rusage usage{};
@@ -81,18 +74,6 @@ double ProcessWallSeconds() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 }
 
-void KeepFreedMemory() {
-  mallopt(M_TRIM_THRESHOLD, 512 << 20);
-  mallopt(M_TOP_PAD, 64 << 20);
-  mallopt(M_MMAP_THRESHOLD, 32 << 20);
-}
 
-std::uint64_t FreshIdentifier() {
-  std::random_device device;
-  std::uint64_t id = (static_cast<std::uint64_t>(device()) << 32) ^ device();
-  id ^= static_cast<std::uint64_t>(getpid()) << 17;
-  id ^= static_cast<std::uint64_t>(std::chrono::steady_clock::now().time_since_epoch().count());
-  return id == 0 ? 1 : id;
-}
 
 }  // namespace dgmap::transport

@@ -13,6 +13,7 @@
 #include <zmq_addon.hpp>
 
 #include "transport/messages.h"
+#include "transport/link.h"
 #include "transport/wire_codec.h"
 
 namespace dgmap::transport {
@@ -35,19 +36,11 @@ std::optional<std::vector<zmq::message_t>> ReceiveParts(zmq::socket_t& socket,
 // Receives every part of one message if one is there now.
 std::optional<std::vector<zmq::message_t>> ReceiveNow(zmq::socket_t& socket);
 
-// tcp://host:port → host; "" when the endpoint has no host part.
-std::string EndpointHost(std::string_view endpoint);
 
 // User + system CPU time of this process, and the time since it started (what workers report).
 double ProcessCpuSeconds();
 double ProcessWallSeconds();
 
-// The distributed back ends and the worker copy and drop thousands of 8 KB map patches per scan:
-// keep freed memory in the process (no trimming of the heap top, no mmap for blocks this size)
-// instead of returning it to the kernel and faulting it back in a moment later.
-void KeepFreedMemory();
 
-// A 64-bit identifier that differs between runs and processes (run ids, worker instances).
-std::uint64_t FreshIdentifier();
 
 }  // namespace dgmap::transport

@@ -4,7 +4,8 @@
 
 namespace dgmap::transport {
 
-ThreadsBackend::ThreadsBackend(int threads) : team_(threads) {}
+ThreadsBackend::ThreadsBackend(int threads)
+    : pool_((threads > 0 ? threads : ThreadPool::HardwareThreads()) - 1) {}
 
 void ThreadsBackend::Start(int particle_count, const matching::MatcherOptions& matcher,
                            const grid::GridOptions& grid) {
@@ -16,7 +17,7 @@ std::vector<matching::MatchResult> ThreadsBackend::ProcessParticles(
     const filter::ScanStep& step, std::span<const filter::ParticleWork> work) {
   assert(work.size() == maps_.size());
   std::vector<matching::MatchResult> results(work.size());
-  team_.ForEach(work.size(), [&](std::size_t i) {
+  pool_.ForEach(work.size(), [&](std::size_t i) {
     results[i] = filter::ProcessParticle(maps_[i], step, work[i], matcher_);
   });
   return results;

@@ -8,13 +8,13 @@
 #include <vector>
 
 #include "filter/matching_backend.h"
-#include "transport/thread_team.h"
+#include "transport/thread_pool.h"
 
 namespace dgmap::transport {
 
 class ThreadsBackend final : public filter::MatchingBackend {
  public:
-  // threads <= 0: one per hardware thread.
+  // threads <= 0: one per hardware thread (the calling thread is one of them).
   explicit ThreadsBackend(int threads);
 
   void Start(int particle_count, const matching::MatcherOptions& matcher,
@@ -26,10 +26,10 @@ class ThreadsBackend final : public filter::MatchingBackend {
     return maps_[static_cast<std::size_t>(slot)];
   }
 
-  int threads() const { return team_.size(); }
+  int threads() const { return pool_.threads() + 1; }
 
  private:
-  ThreadTeam team_;
+  ThreadPool pool_;
   matching::MatcherOptions matcher_;
   std::vector<grid::OccupancyGrid> maps_;
 };

@@ -1,53 +1,21 @@
 #include "transport/wire_codec.h"
 
-#include <zstd.h>
-
 #include <spdlog/spdlog.h>
 
 #include <atomic>
-#include <bit>
-#include <cctype>
 #include <chrono>
 #include <cmath>
-#include <cstring>
-#include <limits>
-#include <memory>
 #include <mutex>
 
 namespace dgmap::transport {
 namespace {
 
-// PatchContent carries grid::Cell field by field: a change of Cell must be mirrored in wire.proto
-// (and kProtocolVersion bumped).
-static_assert(sizeof(grid::Cell) == 8 &&
-                  std::is_same_v<decltype(grid::Cell::offset_x), std::uint16_t> &&
-                  std::is_same_v<decltype(grid::Cell::hits), std::uint16_t>,
-              "grid::Cell changed: update PatchContent in wire.proto and its codec");
-
-// zstd's fastest level: patches are mostly zero cells, which level 1 already squeezes, and the
-// main robot's CPU is the scarce one.
-constexpr int kCompressionLevel = 1;
-constexpr std::size_t kMaxBeams = 1 << 16;
-constexpr std::size_t kMaxSlots = 1 << 20;
-constexpr std::int32_t kMaxPatchCoordinate = 1 << 24;
-constexpr double kMaxCoordinate = 1e7;  // metres: poses and cell means beyond are garbage
-
 [[noreturn]] void Fail(const std::string& what) { throw DecodeError(what); }
+
+constexpr std::size_t kMaxSlots = 1 << 20;
 
 void CheckFinite(double value, const char* field) {
   if (!std::isfinite(value)) Fail(std::string(field) + " is not finite");
-}
-
-void CheckCoordinate(double value, const char* field) {
-  CheckFinite(value, field);
-  if (std::abs(value) > kMaxCoordinate)
-    Fail(std::string(field) + " = " + std::to_string(value) + " is out of range");
-}
-
-void CheckRange(double value, double low, double high, const char* field) {
-  if (!(value >= low && value <= high))
-    Fail(std::string(field) + " = " + std::to_string(value) + " is outside [" +
-         std::to_string(low) + ", " + std::to_string(high) + "]");
 }
 
 template <typename Repeated>
@@ -64,351 +32,22 @@ void CheckAtMost(const Repeated& values, std::size_t limit, const char* field) {
          std::to_string(limit));
 }
 
+geometry::Pose2 PoseAt(const google::protobuf::RepeatedField<double>& poses, std::size_t i) {
+  return {poses[static_cast<int>(3 * i)], poses[static_cast<int>(3 * i + 1)],
+          poses[static_cast<int>(3 * i + 2)]};
+}
+
 void SetPoses(google::protobuf::RepeatedField<double>* poses, const geometry::Pose2& pose) {
   poses->Add(pose.x);
   poses->Add(pose.y);
   poses->Add(pose.theta);
 }
 
-geometry::Pose2 PoseAt(const google::protobuf::RepeatedField<double>& poses, std::size_t i) {
-  const geometry::Pose2 pose{poses[static_cast<int>(3 * i)], poses[static_cast<int>(3 * i + 1)],
-                             poses[static_cast<int>(3 * i + 2)]};
-  CheckCoordinate(pose.x, "pose.x");
-  CheckCoordinate(pose.y, "pose.y");
-  CheckCoordinate(pose.theta, "pose.theta");
-  return pose;
-}
-
-float DecodeRange(std::uint32_t code, std::uint32_t divisor) {
-  return static_cast<float>(static_cast<double>(code - 1) / static_cast<double>(divisor));
-}
-
-// The integer code of a reading if decoding it gives back the same bits.
-std::optional<std::uint32_t> RangeCode(float range, std::uint32_t divisor) {
-  if (!(range >= 0.0f) || range > 1e5f) return std::nullopt;  // NaN, inf, negative: as floats
-  const long long units = std::llround(static_cast<double>(range) * divisor);
-  if (units < 0 || units >= (1ll << 31)) return std::nullopt;
-  const std::uint32_t code = static_cast<std::uint32_t>(units) + 1;
-  const float decoded = DecodeRange(code, divisor);
-  if (std::memcmp(&decoded, &range, sizeof range) != 0) return std::nullopt;
-  return code;
-}
-
-// Noise is all zeros unless the improved proposal is on; zeros are not sent.
 bool HasNoise(const filter::ParticleWork& work) {
   return work.noise[0] != 0.0 || work.noise[1] != 0.0 || work.noise[2] != 0.0;
 }
 
 }  // namespace
-
-PoseStep StepBetween(const geometry::Pose2& from, const geometry::Pose2& to) {
-  auto step = [](double a, double b) {
-    return std::bit_cast<std::int64_t>(std::bit_cast<std::uint64_t>(b) -
-                                       std::bit_cast<std::uint64_t>(a));
-  };
-  return {step(from.x, to.x), step(from.y, to.y), step(from.theta, to.theta)};
-}
-
-geometry::Pose2 ApplyStep(const geometry::Pose2& from, const PoseStep& step) {
-  auto apply = [](double a, std::int64_t s) {
-    return std::bit_cast<double>(std::bit_cast<std::uint64_t>(a) + std::bit_cast<std::uint64_t>(s));
-  };
-  return {apply(from.x, step[0]), apply(from.y, step[1]), apply(from.theta, step[2])};
-}
-
-wire::Pose ToProto(const geometry::Pose2& pose) {
-  wire::Pose proto;
-  proto.set_x(pose.x);
-  proto.set_y(pose.y);
-  proto.set_theta(pose.theta);
-  return proto;
-}
-
-geometry::Pose2 FromProto(const wire::Pose& proto) {
-  CheckCoordinate(proto.x(), "pose.x");
-  CheckCoordinate(proto.y(), "pose.y");
-  CheckCoordinate(proto.theta(), "pose.theta");
-  return {proto.x(), proto.y(), proto.theta()};
-}
-
-wire::MatcherOptions ToProto(const matching::MatcherOptions& options) {
-  wire::MatcherOptions proto;
-  proto.set_max_range(options.maxRange);
-  proto.set_max_urange(options.maxUrange);
-  proto.set_sigma(options.sigma);
-  proto.set_kernel_size(options.kernelSize);
-  proto.set_lstep(options.lstep);
-  proto.set_astep(options.astep);
-  proto.set_iterations(options.iterations);
-  proto.set_lsigma(options.lsigma);
-  proto.set_lskip(options.lskip);
-  proto.set_minimum_score(options.minimumScore);
-  proto.set_free_cell_check(options.freeCellCheck);
-  proto.set_improved_proposal(options.improved_proposal);
-  proto.set_llsamplerange(options.llsamplerange);
-  proto.set_llsamplestep(options.llsamplestep);
-  proto.set_lasamplerange(options.lasamplerange);
-  proto.set_lasamplestep(options.lasamplestep);
-  return proto;
-}
-
-matching::MatcherOptions FromProto(const wire::MatcherOptions& proto) {
-  // Bounds that keep a worker from looping or allocating without end; real settings are far inside.
-  CheckRange(proto.max_range(), 0.0, 1e4, "matcher.max_range");
-  CheckRange(proto.max_urange(), 0.0, 1e4, "matcher.max_urange");
-  CheckRange(proto.sigma(), 1e-12, 1e6, "matcher.sigma");
-  CheckRange(proto.kernel_size(), 0, 16, "matcher.kernel_size");
-  CheckRange(proto.lstep(), 0.0, 1e3, "matcher.lstep");
-  CheckRange(proto.astep(), 0.0, 1e3, "matcher.astep");
-  CheckRange(proto.iterations(), 0, 64, "matcher.iterations");
-  CheckRange(proto.lsigma(), 1e-12, 1e6, "matcher.lsigma");
-  CheckRange(proto.lskip(), 0, 1 << 16, "matcher.lskip");
-  CheckRange(proto.minimum_score(), -1e12, 1e12, "matcher.minimum_score");
-  CheckRange(proto.llsamplerange(), 0.0, 1e3, "matcher.llsamplerange");
-  CheckRange(proto.llsamplestep(), 0.0, 1e3, "matcher.llsamplestep");
-  CheckRange(proto.lasamplerange(), 0.0, 1e3, "matcher.lasamplerange");
-  CheckRange(proto.lasamplestep(), 0.0, 1e3, "matcher.lasamplestep");
-  if (proto.llsamplestep() > 0 && proto.llsamplerange() / proto.llsamplestep() > 50)
-    Fail("matcher.llsamplerange / llsamplestep > 50");
-  if (proto.lasamplestep() > 0 && proto.lasamplerange() / proto.lasamplestep() > 50)
-    Fail("matcher.lasamplerange / lasamplestep > 50");
-  matching::MatcherOptions options;
-  options.maxRange = proto.max_range();
-  options.maxUrange = proto.max_urange();
-  options.sigma = proto.sigma();
-  options.kernelSize = proto.kernel_size();
-  options.lstep = proto.lstep();
-  options.astep = proto.astep();
-  options.iterations = proto.iterations();
-  options.lsigma = proto.lsigma();
-  options.lskip = proto.lskip();
-  options.minimumScore = proto.minimum_score();
-  options.freeCellCheck = proto.free_cell_check();
-  options.improved_proposal = proto.improved_proposal();
-  options.llsamplerange = proto.llsamplerange();
-  options.llsamplestep = proto.llsamplestep();
-  options.lasamplerange = proto.lasamplerange();
-  options.lasamplestep = proto.lasamplestep();
-  return options;
-}
-
-wire::GridOptions ToProto(const grid::GridOptions& options) {
-  wire::GridOptions proto;
-  proto.set_delta(options.delta);
-  proto.set_xmin(options.xmin);
-  proto.set_ymin(options.ymin);
-  proto.set_xmax(options.xmax);
-  proto.set_ymax(options.ymax);
-  return proto;
-}
-
-grid::GridOptions FromProto(const wire::GridOptions& proto) {
-  CheckRange(proto.delta(), 1e-3, 100.0, "grid.delta");
-  CheckRange(proto.xmin(), -1e5, 1e5, "grid.xmin");
-  CheckRange(proto.ymin(), -1e5, 1e5, "grid.ymin");
-  CheckRange(proto.xmax(), -1e5, 1e5, "grid.xmax");
-  CheckRange(proto.ymax(), -1e5, 1e5, "grid.ymax");
-  // The initial patch table is allocated at once: keep it below 4 M entries.
-  const double patch_metres = proto.delta() * grid::kPatchSize;
-  const double columns = std::abs(proto.xmax() - proto.xmin()) / patch_metres + 2;
-  const double rows = std::abs(proto.ymax() - proto.ymin()) / patch_metres + 2;
-  if (columns * rows > static_cast<double>(1 << 22)) Fail("grid extent / delta is too large");
-  return {proto.delta(), proto.xmin(), proto.ymin(), proto.xmax(), proto.ymax()};
-}
-
-wire::LaserScan ToProto(const geometry::LaserScan& scan) {
-  wire::LaserScan proto;
-  proto.set_stamp(scan.stamp);
-  proto.set_angle_min(scan.angle_min);
-  proto.set_angle_increment(scan.angle_increment);
-  proto.set_range_min(scan.range_min);
-  proto.set_range_max(scan.range_max);
-  *proto.mutable_mount() = ToProto(scan.mount);
-  // Integer codes when they reproduce (nearly) every reading bit for bit: half the bytes of floats.
-  for (const std::uint32_t divisor : {100u, 1000u}) {
-    std::size_t exceptions = 0;
-    for (float range : scan.ranges)
-      if (!RangeCode(range, divisor)) ++exceptions;
-    if (4 * exceptions > scan.ranges.size()) continue;
-    proto.set_range_divisor(divisor);
-    proto.mutable_range_codes()->Reserve(static_cast<int>(scan.ranges.size()));
-    for (float range : scan.ranges) {
-      const std::optional<std::uint32_t> code = RangeCode(range, divisor);
-      proto.add_range_codes(code.value_or(0));
-      if (!code) proto.add_ranges(range);
-    }
-    return proto;
-  }
-  proto.mutable_ranges()->Add(scan.ranges.begin(), scan.ranges.end());
-  return proto;
-}
-
-geometry::LaserScan FromProto(const wire::LaserScan& proto) {
-  CheckFinite(proto.stamp(), "scan.stamp");
-  CheckRange(proto.angle_min(), -100.0, 100.0, "scan.angle_min");
-  CheckRange(proto.angle_increment(), -10.0, 10.0, "scan.angle_increment");
-  CheckFinite(proto.range_min(), "scan.range_min");
-  // range_max may be +inf in some drivers; NaN is not.
-  if (std::isnan(proto.range_max())) Fail("scan.range_max is NaN");
-  CheckAtMost(proto.ranges(), kMaxBeams, "scan.ranges");
-  CheckAtMost(proto.range_codes(), kMaxBeams, "scan.range_codes");
-  geometry::LaserScan scan;
-  scan.stamp = proto.stamp();
-  scan.angle_min = proto.angle_min();
-  scan.angle_increment = proto.angle_increment();
-  scan.range_min = proto.range_min();
-  scan.range_max = proto.range_max();
-  if (proto.range_divisor() == 0) {
-    if (proto.range_codes_size() != 0) Fail("scan.range_codes without range_divisor");
-    scan.ranges.assign(proto.ranges().begin(), proto.ranges().end());  // NaN and inf are "invalid"
-  } else {
-    if (proto.range_divisor() > 1000000) Fail("scan.range_divisor out of range");
-    scan.ranges.reserve(static_cast<std::size_t>(proto.range_codes_size()));
-    int exception = 0;
-    for (std::uint32_t code : proto.range_codes()) {
-      if (code == 0) {
-        if (exception >= proto.ranges_size())
-          Fail("scan.range_codes: more exceptions than scan.ranges");
-        scan.ranges.push_back(proto.ranges(exception++));
-      } else {
-        scan.ranges.push_back(DecodeRange(code, proto.range_divisor()));
-      }
-    }
-    if (exception != proto.ranges_size()) Fail("scan.ranges: values left over after the codes");
-  }
-  scan.mount = FromProto(proto.mount());
-  return scan;
-}
-
-namespace {
-
-constexpr std::size_t kCellBytes = 10;
-
-void PutU16(char* out, std::uint16_t value) {
-  out[0] = static_cast<char>(value & 0xff);
-  out[1] = static_cast<char>(value >> 8);
-}
-
-std::uint16_t GetU16(const char* in) {
-  return static_cast<std::uint16_t>(static_cast<unsigned char>(in[0]) |
-                                    (static_cast<unsigned char>(in[1]) << 8));
-}
-
-}  // namespace
-
-wire::PatchContent ToProto(const PatchContent& content) {
-  wire::PatchContent proto;
-  proto.set_px(content.key.px);
-  proto.set_py(content.key.py);
-  proto.set_sequence(content.key.sequence);
-  proto.set_slot(content.key.slot);
-  proto.set_relative(content.relative);
-  std::string* cells = proto.mutable_cells();
-  cells->resize(content.cells.size() * kCellBytes);
-  char* out = cells->data();
-  for (const CellChange& change : content.cells) {
-    PutU16(out, change.index);
-    PutU16(out + 2, change.cell.offset_x);
-    PutU16(out + 4, change.cell.offset_y);
-    PutU16(out + 6, change.cell.hits);
-    PutU16(out + 8, change.cell.visits);
-    out += kCellBytes;
-  }
-  return proto;
-}
-
-PatchContent FromProto(const wire::PatchContent& proto) {
-  if (std::abs(proto.px()) > kMaxPatchCoordinate || std::abs(proto.py()) > kMaxPatchCoordinate)
-    Fail("patch coordinates out of range");
-  const std::string& cells = proto.cells();
-  if (cells.size() % kCellBytes != 0)
-    Fail("patch.cells: " + std::to_string(cells.size()) + " bytes, not whole cells");
-  const std::size_t n = cells.size() / kCellBytes;
-  if (n > static_cast<std::size_t>(grid::kPatchSize * grid::kPatchSize))
-    Fail("patch.cells: more cells than a patch has");
-  PatchContent content;
-  content.key = {proto.sequence(), proto.slot(), proto.px(), proto.py()};
-  content.relative = proto.relative();
-  content.cells.resize(n);
-  const char* in = cells.data();
-  int previous = -1;
-  for (std::size_t i = 0; i < n; ++i, in += kCellBytes) {
-    CellChange& change = content.cells[i];
-    change.index = GetU16(in);
-    if (change.index >= grid::kPatchSize * grid::kPatchSize)
-      Fail("patch.cells: cell index beyond the patch");
-    if (static_cast<int>(change.index) <= previous) Fail("patch.cells: cell indexes must increase");
-    previous = change.index;
-    change.cell.offset_x = GetU16(in + 2);
-    change.cell.offset_y = GetU16(in + 4);
-    change.cell.hits = GetU16(in + 6);
-    change.cell.visits = GetU16(in + 8);
-  }
-  return content;
-}
-
-wire::PatchTable ToProto(const std::vector<PatchKey>& table) {
-  wire::PatchTable proto;
-  const int n = static_cast<int>(table.size());
-  proto.mutable_px()->Reserve(n);
-  proto.mutable_py()->Reserve(n);
-  proto.mutable_sequence()->Reserve(n);
-  proto.mutable_slot()->Reserve(n);
-  for (const PatchKey& key : table) {
-    proto.add_px(key.px);
-    proto.add_py(key.py);
-    proto.add_sequence(key.sequence);
-    proto.add_slot(key.slot);
-  }
-  return proto;
-}
-
-std::vector<PatchKey> FromProto(const wire::PatchTable& proto, const DecodeLimits& limits) {
-  const std::size_t n = static_cast<std::size_t>(proto.px_size());
-  CheckAtMost(proto.px(), limits.max_map_patches, "patch_table.px");
-  CheckCount(proto.py(), n, "patch_table.py");
-  CheckCount(proto.sequence(), n, "patch_table.sequence");
-  CheckCount(proto.slot(), n, "patch_table.slot");
-  std::vector<PatchKey> table(n);
-  std::int64_t min_x = 0, max_x = 0, min_y = 0, max_y = 0;
-  for (std::size_t i = 0; i < n; ++i) {
-    const int k = static_cast<int>(i);
-    table[i] = {proto.sequence(k), proto.slot(k), proto.px(k), proto.py(k)};
-    if (std::abs(table[i].px) > kMaxPatchCoordinate || std::abs(table[i].py) > kMaxPatchCoordinate)
-      Fail("patch_table: coordinates out of range");
-    if (i == 0) {
-      min_x = max_x = table[i].px;
-      min_y = max_y = table[i].py;
-    }
-    min_x = std::min<std::int64_t>(min_x, table[i].px);
-    max_x = std::max<std::int64_t>(max_x, table[i].px);
-    min_y = std::min<std::int64_t>(min_y, table[i].py);
-    max_y = std::max<std::int64_t>(max_y, table[i].py);
-  }
-  // The receiver allocates a table covering the bounding box: keep that bounded too.
-  if (n > 0 && static_cast<double>(max_x - min_x + 1) * static_cast<double>(max_y - min_y + 1) >
-                   static_cast<double>(limits.max_map_patches))
-    Fail("patch_table: bounding box too large");
-  return table;
-}
-
-wire::MapBounds ToProto(const MapBounds& bounds) {
-  wire::MapBounds proto;
-  proto.set_origin_x(bounds.origin_x);
-  proto.set_origin_y(bounds.origin_y);
-  proto.set_width(static_cast<std::uint32_t>(bounds.width));
-  proto.set_height(static_cast<std::uint32_t>(bounds.height));
-  return proto;
-}
-
-MapBounds FromProto(const wire::MapBounds& proto) {
-  if (std::abs(proto.origin_x()) > kMaxPatchCoordinate ||
-      std::abs(proto.origin_y()) > kMaxPatchCoordinate || proto.width() > (1u << 16) ||
-      proto.height() > (1u << 16))
-    Fail("map bounds out of range");
-  return {proto.origin_x(), proto.origin_y(), static_cast<int>(proto.width()),
-          static_cast<int>(proto.height())};
-}
 
 wire::WorkerLoad ToProto(const WorkerLoad& load) {
   wire::WorkerLoad proto;
@@ -419,55 +58,7 @@ wire::WorkerLoad ToProto(const WorkerLoad& load) {
 }
 
 WorkerLoad FromProto(const wire::WorkerLoad& proto) {
-  CheckRange(proto.busy_seconds(), 0.0, 1e9, "load.busy_seconds");
-  CheckRange(proto.cpu_seconds(), 0.0, 1e12, "load.cpu_seconds");
-  CheckRange(proto.wall_seconds(), 0.0, 1e12, "load.wall_seconds");
   return {proto.busy_seconds(), proto.cpu_seconds(), proto.wall_seconds()};
-}
-
-std::string CompressBundle(const PatchBundle& bundle) {
-  wire::PatchBundle proto;
-  for (const auto& table : bundle.maps) *proto.add_maps() = ToProto(table);
-  for (const PatchContent& content : bundle.contents) *proto.add_contents() = ToProto(content);
-  const std::string raw = proto.SerializeAsString();
-  std::string compressed(ZSTD_compressBound(raw.size()), '\0');
-  // One context per thread, reused: ZSTD_compress would allocate (and page in) a fresh one of
-  // about a megabyte on every call.
-  thread_local const std::unique_ptr<ZSTD_CCtx, decltype(&ZSTD_freeCCtx)> context(ZSTD_createCCtx(),
-                                                                                  ZSTD_freeCCtx);
-  const std::size_t size = ZSTD_compressCCtx(context.get(), compressed.data(), compressed.size(),
-                                             raw.data(), raw.size(), kCompressionLevel);
-  if (ZSTD_isError(size)) throw std::runtime_error(std::string("zstd: ") + ZSTD_getErrorName(size));
-  compressed.resize(size);
-  return compressed;
-}
-
-PatchBundle DecompressBundle(std::string_view bytes, const DecodeLimits& limits) {
-  PatchBundle bundle;
-  if (bytes.empty()) return bundle;
-  const unsigned long long declared = ZSTD_getFrameContentSize(bytes.data(), bytes.size());
-  if (declared == ZSTD_CONTENTSIZE_ERROR) Fail("patches: not a zstd frame");
-  // ZSTD_compress always records the size; a frame without it is not ours.
-  if (declared == ZSTD_CONTENTSIZE_UNKNOWN) Fail("patches: zstd frame without a content size");
-  if (declared > limits.max_inflated_bytes)
-    Fail("patches: inflates to " + std::to_string(declared) + " bytes, more than the limit");
-  std::string raw(static_cast<std::size_t>(declared), '\0');
-  thread_local const std::unique_ptr<ZSTD_DCtx, decltype(&ZSTD_freeDCtx)> context(ZSTD_createDCtx(),
-                                                                                  ZSTD_freeDCtx);
-  const std::size_t size =
-      ZSTD_decompressDCtx(context.get(), raw.data(), raw.size(), bytes.data(), bytes.size());
-  if (ZSTD_isError(size)) Fail(std::string("patches: zstd: ") + ZSTD_getErrorName(size));
-  if (size != declared) Fail("patches: truncated zstd frame");
-  wire::PatchBundle proto;
-  if (!proto.ParseFromArray(raw.data(), static_cast<int>(raw.size())))
-    Fail("patches: not a PatchBundle");
-  bundle.maps.reserve(static_cast<std::size_t>(proto.maps_size()));
-  for (const wire::PatchTable& table : proto.maps())
-    bundle.maps.push_back(FromProto(table, limits));
-  bundle.contents.reserve(static_cast<std::size_t>(proto.contents_size()));
-  for (const wire::PatchContent& content : proto.contents())
-    bundle.contents.push_back(FromProto(content));
-  return bundle;
 }
 
 wire::WorkPackage ToProto(const WorkPackage& message) {
@@ -793,7 +384,8 @@ MissingPatches FromProto(const wire::MissingPatches& proto, const DecodeLimits& 
   message.request = proto.request();
   message.member = proto.member();
   message.epoch = proto.epoch();
-  message.patches = FromProto(proto.patches(), limits);
+  CheckTable(proto.patches(), limits);
+  message.patches = FromProto(proto.patches());
   CheckAtMost(proto.need_table(), 1024, "missing_patches.need_table");
   message.need_table.assign(proto.need_table().begin(), proto.need_table().end());
   return message;
@@ -954,14 +546,9 @@ Envelope DecodeOrThrow(const void* data, std::size_t size, const DecodeLimits& l
   // ParseFromArray rejects truncated and malformed input (it never reads past `size`).
   if (!proto.ParseFromArray(data, static_cast<int>(size)))
     Fail("not a wire::Envelope (" + std::to_string(size) + " bytes)");
+  Validate(proto, limits);
   return FromProto(proto, limits);
 }
-
-namespace {
-
-std::atomic<std::uint64_t> rejected_frames{0};
-
-}  // namespace
 
 std::optional<Envelope> Decode(const void* data, std::size_t size, const DecodeLimits& limits,
                                std::optional<std::uint64_t> expected_run, std::string_view where) {
@@ -982,30 +569,7 @@ std::optional<Envelope> Decode(const void* data, std::size_t size, const DecodeL
   return std::nullopt;
 }
 
-void LogRejected(std::string_view where, std::string_view reason) {
-  ++rejected_frames;
-  // At most 10 lines per second, so that a peer flooding garbage cannot flood the log.
-  using Clock = std::chrono::steady_clock;
-  static std::mutex mutex;
-  static Clock::time_point window_start;
-  static int lines_in_window = 0;
-  static std::uint64_t suppressed = 0;
-  std::lock_guard lock(mutex);
-  const Clock::time_point now = Clock::now();
-  if (now - window_start > std::chrono::seconds(1)) {
-    if (suppressed > 0) spdlog::warn("({} more rejected frames not logged)", suppressed);
-    window_start = now;
-    lines_in_window = 0;
-    suppressed = 0;
-  }
-  if (++lines_in_window > 10) {
-    ++suppressed;
-    return;
-  }
-  spdlog::warn("rejected a frame on {}: {}", where, reason);
-}
 
-std::uint64_t RejectedFrames() { return rejected_frames.load(); }
 
 const char* BodyName(const Body& body) {
   static constexpr const char* kNames[] = {"WorkPackage",  "WorkReply",    "StartPackage",

@@ -9,44 +9,14 @@
 #include <string>
 #include <string_view>
 
+#include "transport/link.h"
 #include "transport/messages.h"
 #include "transport/wire.pb.h"
 
 namespace dgmap::transport {
 
-// Bounds on what a peer can make us allocate or compute.
-struct DecodeLimits {
-  std::size_t max_message_bytes = std::size_t{64} << 20;    // also set as ZMQ_MAXMSGSIZE
-  std::size_t max_inflated_bytes = std::size_t{256} << 20;  // a decompressed patch bundle
-  std::size_t max_map_patches = std::size_t{1} << 22;       // bounding box of one patch table
-};
-
-// A frame that is not a valid message; the text names the field and the value.
-class DecodeError : public std::runtime_error {
- public:
-  using std::runtime_error::runtime_error;
-};
-
-wire::Pose ToProto(const geometry::Pose2& pose);
-geometry::Pose2 FromProto(const wire::Pose& proto);
-wire::MatcherOptions ToProto(const matching::MatcherOptions& options);
-matching::MatcherOptions FromProto(const wire::MatcherOptions& proto);
-wire::GridOptions ToProto(const grid::GridOptions& options);
-grid::GridOptions FromProto(const wire::GridOptions& proto);
-wire::LaserScan ToProto(const geometry::LaserScan& scan);
-geometry::LaserScan FromProto(const wire::LaserScan& proto);
-wire::PatchContent ToProto(const PatchContent& content);
-PatchContent FromProto(const wire::PatchContent& proto);
-wire::PatchTable ToProto(const std::vector<PatchKey>& table);
-std::vector<PatchKey> FromProto(const wire::PatchTable& proto, const DecodeLimits& limits);
-wire::MapBounds ToProto(const MapBounds& bounds);
-MapBounds FromProto(const wire::MapBounds& proto);
 wire::WorkerLoad ToProto(const WorkerLoad& load);
 WorkerLoad FromProto(const wire::WorkerLoad& proto);
-
-// A bundle as it travels: serialised, then zstd-compressed.
-std::string CompressBundle(const PatchBundle& bundle);
-PatchBundle DecompressBundle(std::string_view bytes, const DecodeLimits& limits);
 
 wire::WorkPackage ToProto(const WorkPackage& message);
 WorkPackage FromProto(const wire::WorkPackage& proto, const DecodeLimits& limits);
@@ -89,9 +59,5 @@ Envelope DecodeOrThrow(const void* data, std::size_t size, const DecodeLimits& l
 std::optional<Envelope> Decode(const void* data, std::size_t size, const DecodeLimits& limits,
                                std::optional<std::uint64_t> expected_run, std::string_view where);
 
-// Logs a rejected frame at warning level, at most a few lines per second per process.
-void LogRejected(std::string_view where, std::string_view reason);
-// Frames rejected by Decode so far in this process (for tests and accounting).
-std::uint64_t RejectedFrames();
 
 }  // namespace dgmap::transport

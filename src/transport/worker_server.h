@@ -1,9 +1,10 @@
 #pragma once
-// The helping robot's side: `dgmap worker`. One ROUTER socket bound to the worker's endpoint
-// takes Stateless WorkPackages from any number of main robots and the Stateful control messages;
-// a Stateful session (one per main robot run) adds a SUB socket to that robot's broadcast and a
-// PUSH socket to its recipient. A team of compute threads does the matching. The worker keeps
-// nothing but its patch cache and the sessions the Stateful protocol gives it.
+// The helping robot's side: `dgmap worker`, the thin loop around the worker's protocol. One
+// ROUTER link bound to the worker's endpoint takes Stateless WorkPackages from any number of main
+// robots and the Stateful control messages; each Stateful session (one per main robot run, a
+// WorkerSession) adds a SUB link to that robot's broadcast and a PUSH link to its recipient. The
+// matching runs on the process's ThreadPool. The worker keeps nothing but its patch cache, each
+// Stateless run's last maps and the sessions.
 
 #include <atomic>
 #include <chrono>
@@ -11,9 +12,7 @@
 #include <memory>
 #include <string>
 
-#include <spdlog/common.h>
-
-#include "transport/wire_codec.h"
+#include "transport/codec.h"
 
 namespace dgmap::transport {
 
@@ -22,7 +21,7 @@ struct WorkerOptions {
   int threads = 1;                                  // compute threads
   std::size_t cache_bytes = std::size_t{32} << 20;  // patches kept beyond what maps hold
   DecodeLimits limits;
-  // A Stateful session whose main robot has been silent this long is dropped.
+  // A session (or a Stateless run's maps) whose main robot has been silent this long is dropped.
   std::chrono::milliseconds session_idle{120000};
 };
 
@@ -44,9 +43,5 @@ class WorkerServer {
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };
-
-// Sends spdlog's default logger to standard error (standard output is the worker's endpoint line
-// and the commands' results).
-void LogToStandardError(spdlog::level::level_enum level = spdlog::level::info);
 
 }  // namespace dgmap::transport

@@ -1,0 +1,111 @@
+#pragma once
+// The domain data that messages carry (scans, poses, options, map patches) as value types, and
+// their wire form. Control fields travel as the generated wire:: types themselves; validate.h
+// checks a received message once, so the conversions here from the wire assume it valid, except
+// DecompressBundle, which checks what it inflates.
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <span>
+#include <stdexcept>
+#include <string>
+#include <string_view>
+#include <unordered_set>
+#include <vector>
+
+#include "filter/matching_backend.h"
+#include "transport/wire.pb.h"
+
+namespace dgmap::transport {
+
+// Bounds on what a peer can make us allocate or compute.
+struct DecodeLimits {
+  std::size_t max_message_bytes = std::size_t{64} << 20;    // also set as ZMQ_MAXMSGSIZE
+  std::size_t max_inflated_bytes = std::size_t{256} << 20;  // a decompressed patch bundle
+  std::size_t max_map_patches = std::size_t{1} << 22;       // bounding box of one patch table
+};
+
+// A frame that is not a valid message; the text names the field and the value.
+class DecodeError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// A patch's wire name: where it is and which (processed scan, slot) wrote it last. Processing is
+// deterministic, so one name stands for one content on every computer.
+struct PatchKey {
+  std::uint64_t sequence = 0;
+  std::uint32_t slot = 0;
+  std::int32_t px = 0;
+  std::int32_t py = 0;
+  friend bool operator==(const PatchKey&, const PatchKey&) = default;
+};
+
+struct PatchKeyHash {
+  std::size_t operator()(const PatchKey& key) const;
+};
+using KeySet = std::unordered_set<PatchKey, PatchKeyHash>;
+
+struct CellChange {
+  std::uint16_t index = 0;  // y * 32 + x inside the patch
+  grid::Cell cell;
+};
+
+// Cells to write into the receiver's current patch at the key's position (relative) or into an
+// empty one.
+struct PatchContent {
+  PatchKey key;
+  bool relative = false;
+  std::vector<CellChange> cells;  // increasing index
+};
+
+struct PatchBundle {
+  std::vector<std::vector<PatchKey>> maps;  // patch tables
+  std::vector<PatchContent> contents;
+};
+
+struct MapBounds {  // of a patch table, in patches
+  int origin_x = 0;
+  int origin_y = 0;
+  int width = 0;
+  int height = 0;
+  friend bool operator==(const MapBounds&, const MapBounds&) = default;
+};
+
+// A pose as steps of its coordinates' bits from another pose (WorkReply.pose_step).
+using PoseStep = std::array<std::int64_t, 3>;
+PoseStep StepBetween(const geometry::Pose2& from, const geometry::Pose2& to);
+geometry::Pose2 ApplyStep(const geometry::Pose2& from, const PoseStep& step);
+
+wire::MatcherOptions ToProto(const matching::MatcherOptions& options);
+matching::MatcherOptions FromProto(const wire::MatcherOptions& proto);
+wire::GridOptions ToProto(const grid::GridOptions& options);
+grid::GridOptions FromProto(const wire::GridOptions& proto);
+wire::LaserScan ToProto(const geometry::LaserScan& scan);
+geometry::LaserScan FromProto(const wire::LaserScan& proto);
+wire::MapBounds ToProto(const MapBounds& bounds);
+MapBounds FromProto(const wire::MapBounds& proto);
+wire::PatchTable ToProto(const std::vector<PatchKey>& table);
+std::vector<PatchKey> FromProto(const wire::PatchTable& proto);
+
+using Column = google::protobuf::RepeatedField<double>;
+// Poses (x, y, theta per particle) and proposal noise (3 per particle, or none when all zero).
+void AddWork(std::span<const filter::ParticleWork> work, Column* poses, Column* noise);
+std::vector<filter::ParticleWork> WorkOf(const Column& poses, const Column& noise);
+geometry::Pose2 PoseAt(const Column& poses, int i);
+
+// One particle's result in a WorkReply: its pose as such, or as a step from `from` when given.
+void AddResult(wire::WorkReply& reply, std::uint32_t slot, const matching::MatchResult& result,
+               const geometry::Pose2* from = nullptr);
+// Result i of a reply (pose steps are applied to `predicted`).
+matching::MatchResult ResultAt(const wire::WorkReply& reply, int i,
+                               const geometry::Pose2& predicted = {});
+
+// A bundle as it travels: serialised, then zstd-compressed. DecompressBundle throws DecodeError.
+std::string CompressBundle(const PatchBundle& bundle);
+PatchBundle DecompressBundle(std::string_view bytes, const DecodeLimits& limits);
+// The checks of a patch table from a peer (also used by MissingPatches).
+void CheckTable(const wire::PatchTable& proto, const DecodeLimits& limits);
+
+}  // namespace dgmap::transport

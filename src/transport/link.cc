@@ -1,0 +1,225 @@
+#include "transport/link.h"
+
+#include <malloc.h>
+#include <sys/eventfd.h>
+#include <sys/resource.h>
+#include <unistd.h>
+
+#include <spdlog/sinks/stdout_color_sinks.h>
+
+#include <atomic>
+#include <cerrno>
+#include <mutex>
+#include <random>
+
+#include <zmq_addon.hpp>
+
+namespace dgmap::transport {
+
+std::string MemberTopic(std::uint32_t member) { return "m" + std::to_string(member) + "."; }
+
+Link::Link(zmq::context_t& context, zmq::socket_type type, std::string name,
+           const DecodeLimits& limits)
+    : context_(&context), type_(type), name_(std::move(name)), limits_(limits) {
+  Open();
+}
+
+void Link::Open() {
+  socket_ = zmq::socket_t(*context_, type_);
+  socket_.set(zmq::sockopt::linger, 0);  // a closed socket never blocks the process
+  socket_.set(zmq::sockopt::maxmsgsize, static_cast<std::int64_t>(limits_.max_message_bytes));
+  socket_.set(zmq::sockopt::sndhwm, 100000);
+  socket_.set(zmq::sockopt::rcvhwm, 100000);
+  // Reconnect quickly to a worker that restarts, but do not hammer a dead address.
+  socket_.set(zmq::sockopt::reconnect_ivl, 100);
+  socket_.set(zmq::sockopt::reconnect_ivl_max, 500);
+  if (immediate_) socket_.set(zmq::sockopt::immediate, 1);
+  for (const std::string& topic : topics_) socket_.set(zmq::sockopt::subscribe, topic);
+  if (!connected_.empty()) socket_.connect(connected_);
+}
+
+void Link::Bind(const std::string& endpoint) { socket_.bind(endpoint); }
+
+void Link::Connect(const std::string& endpoint, bool immediate) {
+  connected_ = endpoint;
+  immediate_ = immediate;
+  if (immediate) socket_.set(zmq::sockopt::immediate, 1);
+  socket_.connect(endpoint);
+}
+
+void Link::Subscribe(std::string_view topic) {
+  topics_.emplace_back(topic);
+  socket_.set(zmq::sockopt::subscribe, topic);
+}
+
+void Link::Reopen() { Open(); }
+
+std::string Link::LastEndpoint() const { return socket_.get(zmq::sockopt::last_endpoint); }
+
+void Link::Charge(Accounting* accounting, int member) {
+  accounting_ = accounting;
+  member_ = member;
+}
+
+bool Link::Send(wire::Envelope& envelope, std::string_view route, std::span<const int> charged) {
+  envelope.set_protocol_version(kProtocolVersion);
+  if (run_ != 0) envelope.set_run_id(run_);
+  envelope.set_sequence(++sequence_);
+  const std::string bytes = envelope.SerializeAsString();
+  try {
+    if (!route.empty() &&
+        !socket_.send(zmq::buffer(route), zmq::send_flags::dontwait | zmq::send_flags::sndmore))
+      return false;
+    if (!socket_.send(zmq::buffer(bytes), zmq::send_flags::dontwait)) return false;
+  } catch (const zmq::error_t&) {
+    return false;  // EHOSTUNREACH and the like: the peer is gone
+  }
+  if (accounting_ != nullptr) {
+    const std::string_view kind = KindName(envelope);
+    if (charged.empty()) accounting_->Sent(member_, kind, bytes.size());
+    for (int member : charged) accounting_->Sent(member, kind, bytes.size());
+  }
+  return true;
+}
+
+Reception Link::Receive(Frame& frame) {
+  std::vector<zmq::message_t> parts;
+  try {
+    if (!zmq::recv_multipart(socket_, std::back_inserter(parts), zmq::recv_flags::dontwait))
+      return Reception::kNothing;
+  } catch (const zmq::error_t& error) {
+    if (error.num() == EINTR) return Reception::kNothing;
+    throw;
+  }
+  const std::size_t expected =
+      type_ == zmq::socket_type::router || type_ == zmq::socket_type::sub ? 2 : 1;
+  if (parts.size() != expected) {
+    LogRejected(name_, "a message of " + std::to_string(parts.size()) + " parts, expected " +
+                           std::to_string(expected));
+    return Reception::kRejected;
+  }
+  zmq::message_t& body = parts.back();
+  frame.bytes = body.size();
+  frame.route = expected == 2 ? parts.front().to_string() : std::string();
+  try {
+    frame.peer_address = body.gets("Peer-Address");
+  } catch (const zmq::error_t&) {
+    frame.peer_address.clear();  // not over tcp
+  }
+  const bool valid = Guarded(name_, [&] {
+    if (body.size() > limits_.max_message_bytes || body.size() == 0)
+      throw DecodeError("a frame of " + std::to_string(body.size()) + " bytes");
+    // ParseFromArray rejects truncated and malformed input (it never reads past the size).
+    if (!frame.envelope.ParseFromArray(body.data(), static_cast<int>(body.size())))
+      throw DecodeError("not a wire::Envelope (" + std::to_string(body.size()) + " bytes)");
+    Validate(frame.envelope, limits_);
+    if (run_ != 0 && frame.envelope.run_id() != run_)
+      throw DecodeError("a " + std::string(KindName(frame.envelope)) + " of run " +
+                        std::to_string(frame.envelope.run_id()) + ", not of this run " +
+                        std::to_string(run_));
+  });
+  if (!valid) return Reception::kRejected;
+  if (accounting_ != nullptr && member_ != Accounting::kLocal)
+    accounting_->Received(member_, KindName(frame.envelope), frame.bytes);
+  return Reception::kMessage;
+}
+
+void Poll(std::vector<zmq::pollitem_t>& items, std::chrono::milliseconds timeout) {
+  try {
+    zmq::poll(items.data(), items.size(), timeout);
+  } catch (const zmq::error_t& error) {
+    if (error.num() != EINTR) throw;  // a signal (SIGINT, SIGCHLD…): the caller looks again
+    for (zmq::pollitem_t& item : items) item.revents = 0;
+  }
+}
+
+Wakeup::Wakeup() : fd_(eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC)) {
+  if (fd_ < 0) throw std::runtime_error("eventfd failed");
+}
+Wakeup::~Wakeup() { close(fd_); }
+
+void Wakeup::Notify() {
+  const std::uint64_t one = 1;
+  [[maybe_unused]] const ssize_t written = write(fd_, &one, sizeof one);
+}
+
+void Wakeup::Clear() {
+  std::uint64_t count = 0;
+  [[maybe_unused]] const ssize_t read_bytes = read(fd_, &count, sizeof count);
+}
+
+namespace {
+std::atomic<std::uint64_t> rejected_frames{0};
+}  // namespace
+
+void LogRejected(std::string_view where, std::string_view reason) {
+  ++rejected_frames;
+  // At most 10 lines per second, so that a peer flooding garbage cannot flood the log.
+  using Clock = std::chrono::steady_clock;
+  static std::mutex mutex;
+  static Clock::time_point window_start;
+  static int lines_in_window = 0;
+  static std::uint64_t suppressed = 0;
+  std::lock_guard lock(mutex);
+  const Clock::time_point now = Clock::now();
+  if (now - window_start > std::chrono::seconds(1)) {
+    if (suppressed > 0) spdlog::warn("({} more rejected messages not logged)", suppressed);
+    window_start = now;
+    lines_in_window = 0;
+    suppressed = 0;
+  }
+  if (++lines_in_window > 10) {
+    ++suppressed;
+    return;
+  }
+  spdlog::warn("rejected a message on {}: {}", where, reason);
+}
+
+std::uint64_t RejectedFrames() { return rejected_frames.load(); }
+
+std::string EndpointHost(std::string_view endpoint) {
+  const auto scheme = endpoint.find("://");
+  if (scheme == std::string_view::npos) return "";
+  const std::string_view rest = endpoint.substr(scheme + 3);
+  return std::string(rest.substr(0, rest.rfind(':')));
+}
+
+std::uint32_t EndpointPort(std::string_view endpoint) {
+  return static_cast<std::uint32_t>(
+      std::stoul(std::string(endpoint.substr(endpoint.rfind(':') + 1))));
+}
+
+wire::WorkerLoad ProcessLoad(double busy_seconds) {
+  static const auto start = std::chrono::steady_clock::now();
+  rusage usage{};
+  getrusage(RUSAGE_SELF, &usage);
+  wire::WorkerLoad load;
+  load.set_busy_seconds(busy_seconds);
+  load.set_cpu_seconds(static_cast<double>(usage.ru_utime.tv_sec + usage.ru_stime.tv_sec) +
+                       1e-6 * static_cast<double>(usage.ru_utime.tv_usec + usage.ru_stime.tv_usec));
+  load.set_wall_seconds(
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+  return load;
+}
+
+void KeepFreedMemory() {
+  mallopt(M_TRIM_THRESHOLD, 512 << 20);
+  mallopt(M_TOP_PAD, 64 << 20);
+  mallopt(M_MMAP_THRESHOLD, 32 << 20);
+}
+
+std::uint64_t FreshIdentifier() {
+  std::random_device device;
+  std::uint64_t id = (static_cast<std::uint64_t>(device()) << 32) ^ device();
+  id ^= static_cast<std::uint64_t>(getpid()) << 17;
+  id ^= static_cast<std::uint64_t>(std::chrono::steady_clock::now().time_since_epoch().count());
+  return id == 0 ? 1 : id;
+}
+
+void LogToStandardError(spdlog::level::level_enum level) {
+  static std::once_flag once;
+  std::call_once(once, [] { spdlog::set_default_logger(spdlog::stderr_color_mt("dgmap")); });
+  spdlog::set_level(level);
+}
+
+}  // namespace dgmap::transport

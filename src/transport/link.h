@@ -1,0 +1,136 @@
+#pragma once
+// The link layer. Every message a role sends or receives goes through a Link: it owns one ZeroMQ
+// socket and does the envelope (protocol version, run, sequence), the encoding, the limits and
+// the checks on receipt (validate.h), the byte accounting and the log of rejected frames. Also
+// here: the topics of the Stateful broadcast, polling, and the process facts workers report.
+
+#include <chrono>
+#include <cstdint>
+#include <span>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include <spdlog/spdlog.h>
+#include <zmq.hpp>
+
+#include "transport/accounting.h"
+#include "transport/validate.h"
+
+namespace dgmap::transport {
+
+enum class Reception { kNothing, kRejected, kMessage };
+
+struct Frame {
+  wire::Envelope envelope;
+  std::size_t bytes = 0;
+  std::string route;         // ROUTER: the sender's identity; SUB: the topic
+  std::string peer_address;  // the sender's address as seen here (tcp), or ""
+};
+
+// The Stateful broadcast's topics: one member's, and everybody's.
+std::string MemberTopic(std::uint32_t member);
+inline constexpr std::string_view kAllTopic = "all";
+
+class Link {
+ public:
+  Link(zmq::context_t& context, zmq::socket_type type, std::string name,
+       const DecodeLimits& limits);
+
+  void Bind(const std::string& endpoint);
+  // immediate: sends fail while no connection is up, instead of waiting in a queue.
+  void Connect(const std::string& endpoint, bool immediate = false);
+  void Subscribe(std::string_view topic);
+  // A fresh socket with the same options and connection (Lazy Pirate: nothing late gets in).
+  void Reopen();
+  std::string LastEndpoint() const;
+
+  // Envelopes sent get `run`, and a message of another run is rejected (0: any run; the sender
+  // sets each envelope's run).
+  void SetRun(std::uint64_t run) { run_ = run; }
+  // Bytes sent and received are charged to `member` of `accounting` by message kind.
+  void Charge(Accounting* accounting, int member);
+
+  // Stamps the envelope and sends it after `route` (ROUTER: identity, PUB: topic), if any,
+  // without blocking; false when it cannot go now. `charged`: the members to charge instead.
+  bool Send(wire::Envelope& envelope, std::string_view route = {},
+            std::span<const int> charged = {});
+  // Takes one message if one is there now; a malformed, oversized or foreign one is logged and
+  // reported as kRejected.
+  Reception Receive(Frame& frame);
+
+  zmq::pollitem_t PollItem() { return {socket_.handle(), 0, ZMQ_POLLIN, 0}; }
+  const std::string& name() const { return name_; }
+
+ private:
+  void Open();
+
+  zmq::context_t* context_;
+  zmq::socket_type type_;
+  std::string name_;
+  DecodeLimits limits_;
+  zmq::socket_t socket_;
+  std::string connected_;
+  bool immediate_ = false;
+  std::vector<std::string> topics_;
+  std::uint64_t run_ = 0;
+  std::uint64_t sequence_ = 0;
+  Accounting* accounting_ = nullptr;
+  int member_ = Accounting::kLocal;
+};
+
+// Waits at most `timeout` until one of `items` is ready; a signal ends the wait early.
+void Poll(std::vector<zmq::pollitem_t>& items, std::chrono::milliseconds timeout);
+
+// Lets another thread end a Poll (an eventfd among the poll items).
+class Wakeup {
+ public:
+  Wakeup();
+  ~Wakeup();
+  Wakeup(const Wakeup&) = delete;
+  Wakeup& operator=(const Wakeup&) = delete;
+  void Notify();
+  void Clear();
+  zmq::pollitem_t PollItem() const { return {nullptr, fd_, ZMQ_POLLIN, 0}; }
+
+ private:
+  int fd_;
+};
+
+// Logs a rejected frame or message at warning level, at most a few lines per second.
+void LogRejected(std::string_view where, std::string_view reason);
+std::uint64_t RejectedFrames();  // so far in this process
+
+// The error boundary of one message: a DecodeError or any other exception from `handle` is
+// logged against `where` and the message dropped; returns whether it went through.
+template <typename Handle>
+bool Guarded(std::string_view where, Handle&& handle) {
+  try {
+    handle();
+    return true;
+  } catch (const DecodeError& error) {
+    LogRejected(where, error.what());
+  } catch (const std::exception& error) {
+    LogRejected(where, std::string("could not handle a message: ") + error.what());
+  }
+  return false;
+}
+
+// tcp://host:port → host; "" when the endpoint has no host part.
+std::string EndpointHost(std::string_view endpoint);
+std::uint32_t EndpointPort(std::string_view endpoint);
+
+// What workers report: user + system CPU time of this process, and its age.
+wire::WorkerLoad ProcessLoad(double busy_seconds);
+
+// The back ends and the worker copy and drop thousands of 8 KB patches per scan: keep freed memory
+// in the process instead of returning it to the kernel and faulting it back a moment later.
+void KeepFreedMemory();
+
+// A 64-bit identifier that differs between runs and processes (run ids, worker instances).
+std::uint64_t FreshIdentifier();
+
+// Sends spdlog's default logger to standard error (standard output is the worker's endpoint line).
+void LogToStandardError(spdlog::level::level_enum level = spdlog::level::info);
+
+}  // namespace dgmap::transport

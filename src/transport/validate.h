@@ -1,0 +1,43 @@
+#pragma once
+// The checks of a received message, once per message kind. Every frame a link receives goes
+// through Validate before any role sees it; a message kind without constraints beyond what
+// protobuf's parser checks needs no validator.
+
+#include <cstdint>
+#include <functional>
+#include <string_view>
+
+#include "transport/codec.h"
+
+namespace dgmap::transport {
+
+inline constexpr std::uint32_t kProtocolVersion = 1;
+
+// Throws DecodeError unless the envelope is of this protocol version, has a body, and the body
+// passes its kind's validator.
+void Validate(const wire::Envelope& envelope, const DecodeLimits& limits);
+
+// The message kind's name as in wire.proto ("WorkPackage", …; "none" without a body).
+std::string_view KindName(const wire::Envelope& envelope);
+
+// Registers the validator of one message kind (at static initialisation, beside its checks).
+template <typename Message>
+struct Validator {
+  using Check = void (*)(const Message&, const DecodeLimits&);
+  explicit Validator(Check check);
+};
+
+namespace detail {
+void Register(const google::protobuf::Descriptor* (*kind)(),
+              std::function<void(const google::protobuf::Message&, const DecodeLimits&)> check);
+}  // namespace detail
+
+template <typename Message>
+Validator<Message>::Validator(Check check) {
+  detail::Register(&Message::descriptor,
+                   [check](const google::protobuf::Message& message, const DecodeLimits& limits) {
+                     check(static_cast<const Message&>(message), limits);
+                   });
+}
+
+}  // namespace dgmap::transport
