@@ -28,6 +28,7 @@ add_library(dgmap_transport
   patch_sync.cc
   sockets.cc
   stateful_backend.cc
+  stateless.cc
   stateless_backend.cc
   thread_pool.cc
   thread_team.cc
@@ -44,7 +45,7 @@ target_link_libraries(dgmap_app_libraries INTERFACE dgmap_transport)
 
 # The shared back-end suite and the robustness tests start real `dgmap worker` processes.
 dgmap_test(transport_test
-  SOURCES backend_suite_test.cc cli_test.cc keyed_map_test.cc robustness_test.cc wire_codec_test.cc
-    worker_session_test.cc
+  SOURCES backend_suite_test.cc cli_test.cc keyed_map_test.cc patch_sync_test.cc robustness_test.cc
+    stateless_test.cc wire_codec_test.cc worker_session_test.cc
   LIBS dgmap_transport dgmap_io spdlog::spdlog)
 add_dependencies(transport_test dgmap)

@@ -5,6 +5,7 @@
 // DecompressBundle, which checks what it inflates.
 
 #include <array>
+#include <chrono>
 #include <cstddef>
 #include <cstdint>
 #include <span>
@@ -18,6 +19,9 @@
 #include "transport/wire.pb.h"
 
 namespace dgmap::transport {
+
+// The time the protocol machines are given (they read no clock themselves).
+using Time = std::chrono::steady_clock::time_point;
 
 // Bounds on what a peer can make us allocate or compute.
 struct DecodeLimits {

@@ -7,7 +7,6 @@
 
 #include <spdlog/sinks/stdout_color_sinks.h>
 
-#include <atomic>
 #include <cerrno>
 #include <mutex>
 #include <random>
@@ -16,7 +15,12 @@
 
 namespace dgmap::transport {
 
-std::string MemberTopic(std::uint32_t member) { return "m" + std::to_string(member) + "."; }
+std::string MemberTopic(std::uint32_t member) {
+  std::string topic = "m";  // (not "m" + …: GCC 12 warns falsely about that, -Wrestrict)
+  topic += std::to_string(member);
+  topic += '.';
+  return topic;
+}
 
 Link::Link(zmq::context_t& context, zmq::socket_type type, std::string name,
            const DecodeLimits& limits)
@@ -148,34 +152,6 @@ void Wakeup::Clear() {
   [[maybe_unused]] const ssize_t read_bytes = read(fd_, &count, sizeof count);
 }
 
-namespace {
-std::atomic<std::uint64_t> rejected_frames{0};
-}  // namespace
-
-void LogRejected(std::string_view where, std::string_view reason) {
-  ++rejected_frames;
-  // At most 10 lines per second, so that a peer flooding garbage cannot flood the log.
-  using Clock = std::chrono::steady_clock;
-  static std::mutex mutex;
-  static Clock::time_point window_start;
-  static int lines_in_window = 0;
-  static std::uint64_t suppressed = 0;
-  std::lock_guard lock(mutex);
-  const Clock::time_point now = Clock::now();
-  if (now - window_start > std::chrono::seconds(1)) {
-    if (suppressed > 0) spdlog::warn("({} more rejected messages not logged)", suppressed);
-    window_start = now;
-    lines_in_window = 0;
-    suppressed = 0;
-  }
-  if (++lines_in_window > 10) {
-    ++suppressed;
-    return;
-  }
-  spdlog::warn("rejected a message on {}: {}", where, reason);
-}
-
-std::uint64_t RejectedFrames() { return rejected_frames.load(); }
 
 std::string EndpointHost(std::string_view endpoint) {
   const auto scheme = endpoint.find("://");

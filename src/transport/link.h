@@ -97,10 +97,6 @@ class Wakeup {
   int fd_;
 };
 
-// Logs a rejected frame or message at warning level, at most a few lines per second.
-void LogRejected(std::string_view where, std::string_view reason);
-std::uint64_t RejectedFrames();  // so far in this process
-
 // The error boundary of one message: a DecodeError or any other exception from `handle` is
 // logged against `where` and the message dropped; returns whether it went through.
 template <typename Handle>

@@ -55,14 +55,14 @@ Retry NextRetry(int& rounds) {
   return rounds < 3 ? Retry::kNamed : rounds == 3 ? Retry::kEverything : Retry::kGiveUp;
 }
 
-BundleBuilder::BundleBuilder(PatchLedger& ledger, int peer, const Resend& resend)
-    : ledger_(&ledger), peer_(peer), resend_(&resend) {}
+BundleBuilder::BundleBuilder(PatchLedger& ledger, int peer, Resend resend)
+    : ledger_(&ledger), peer_(peer), resend_(std::move(resend)) {}
 
 void BundleBuilder::Add(std::vector<PatchKey> table, const std::function<const KeyedMap&()>& map,
                         bool held) {
   std::vector<PatchKey> lacking;
   for (const PatchKey& key : table)
-    if ((resend_->everything || resend_->again.contains(key) ||
+    if ((resend_.everything || resend_.again.contains(key) ||
          (!held && (peer_ == PatchLedger::kNobody || !ledger_->Holds(peer_, key)))) &&
         !included_.contains(key))
       lacking.push_back(key);

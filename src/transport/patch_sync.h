@@ -59,7 +59,7 @@ Retry NextRetry(int& rounds);
 class BundleBuilder {
  public:
   // peer kNobody: a bundle for nobody in particular (resend.everything is then the sensible one).
-  BundleBuilder(PatchLedger& ledger, int peer, const Resend& resend = {});
+  BundleBuilder(PatchLedger& ledger, int peer, Resend resend = {});
 
   // Adds one map: its table, and the contents of the patches the peer lacks, taken from `map()`
   // (called only when some content must go). held: the peer holds every patch of it.
@@ -72,7 +72,7 @@ class BundleBuilder {
  private:
   PatchLedger* ledger_;
   int peer_;
-  const Resend* resend_;
+  Resend resend_;
   KeySet included_;  // maps of one bundle often share patches: each goes once
   PatchBundle bundle_;
 };

@@ -244,7 +244,7 @@ struct StatefulBackend::Impl {
     accounting.Received(member.index, BodyName(envelope.body), bytes);
     // A worker we declared dead (or an older session of it) may still talk: not to us any more.
     if (member.state != Member::State::kLive || epoch != member.epoch) {
-      accounting.Count("stale_messages");
+      accounting.Count(Counter::kStaleMessages);
       return;
     }
     member.last_heard = Clock::now();
@@ -280,7 +280,7 @@ struct StatefulBackend::Impl {
     if (member.step_received == member.step_slots.size()) member.completed = Clock::now();
     accounting.Matched(member.index, taken, reply->load.busy_seconds);
     member.step_busy += reply->load.busy_seconds;
-    if (reply->load.wall_seconds > 0) accounting.Load(member.index, reply->load);
+    if (reply->load.wall_seconds > 0) accounting.Load(member.index, ToProto(reply->load));
     changed.notify_all();
   }
 
@@ -306,7 +306,7 @@ struct StatefulBackend::Impl {
         entry.map.NameChanges(registration.step, registration.slot);
     }
     if (!entry.pending.empty())
-      accounting.Count("lazy_registrations", static_cast<double>(entry.pending.size()));
+      accounting.Count(Counter::kLazyRegistrations, static_cast<double>(entry.pending.size()));
     entry.pending.clear();
   }
 
@@ -325,7 +325,7 @@ struct StatefulBackend::Impl {
     --outstanding;
     created_by[scan->step][slot] = kLocalOwner;
     accounting.Matched(Accounting::kLocal, 1, SecondsSince(start));
-    if (rescue) accounting.Count("rescued_particles");
+    if (rescue) accounting.Count(Counter::kRescuedParticles);
     ++local_done;
     if (local_done == local_count) local_completed = Clock::now();
     changed.notify_all();
@@ -388,7 +388,7 @@ struct StatefulBackend::Impl {
       });
     }
     accounting.Count(
-        "raw_scan_and_particle_bytes",
+        Counter::kRawScanAndParticleBytes,
         static_cast<double>(4 * scan_step.scan->ranges.size() + 32 * n));  // floats; x, y, θ, w
     while (outstanding > 0) {
       changed.wait_for(lock, std::chrono::milliseconds(10));
@@ -397,14 +397,14 @@ struct StatefulBackend::Impl {
     }
     in_step = false;
     const double wait = SecondsSince(start);
-    accounting.Count("step_wait_seconds", wait);
+    accounting.Count(Counter::kStepWaitSeconds, wait);
     // What the slowest member's matching does not explain: messages on their way, queues,
     // and the main robot's own hand-offs.
     double busiest = 0.0;
     for (const auto& member : members) busiest = std::max(busiest, member->step_busy);
     if (local_count > 0)
       busiest = std::max(busiest, std::chrono::duration<double>(local_completed - start).count());
-    accounting.Count("network_wait_seconds", std::max(0.0, wait - busiest));
+    accounting.Count(Counter::kNetworkWaitSeconds, std::max(0.0, wait - busiest));
     MeasureRates(start);
     ++steps;
     return std::move(results);
@@ -417,7 +417,7 @@ struct StatefulBackend::Impl {
       inbox.pop_front();
       Member& member = *members[static_cast<std::size_t>(index)];
       if (auto* recover = std::get_if<Recover>(&body); recover && recover->step == current_step) {
-        accounting.Count("recoveries");
+        accounting.Count(Counter::kRecoveries);
         ResendStep(member);
       }
       // Anything else is a late answer of an earlier handshake: nothing to do now.
@@ -440,7 +440,7 @@ struct StatefulBackend::Impl {
       if (silent > options.resend_after && !member.resent) {
         // A SUB that joined late or a dropped broadcast: the same again, over the control socket.
         member.resent = true;
-        accounting.Count("sensor_resends");
+        accounting.Count(Counter::kSensorResends);
         ResendStep(member);
       }
       if (silent > options.timeout) {
@@ -470,7 +470,7 @@ struct StatefulBackend::Impl {
     for (std::size_t slot = 0; slot < owners.size(); ++slot)
       if (owners[slot] == member.index) owners[slot] = kLocalOwner;
     membership_changed = true;
-    accounting.Count("worker_deaths");
+    accounting.Count(Counter::kWorkerDeaths);
   }
 
   void MeasureRates(Clock::time_point start) {
@@ -580,7 +580,7 @@ struct StatefulBackend::Impl {
         member.rate = 0.0;
         joined_now.push_back(member.index);
         membership_changed = true;
-        accounting.Count("worker_joins");
+        accounting.Count(Counter::kWorkerJoins);
         spdlog::info("stateful: worker {} joined at step {} (epoch {})", member.endpoint, next_step,
                      member.epoch);
         return;
@@ -700,7 +700,7 @@ struct StatefulBackend::Impl {
       if (!(rebalance_due && BetterSplit(quota)))
         quota = current;  // keep the split as it is
       else {
-        accounting.Count("rebalances");
+        accounting.Count(Counter::kRebalances);
         steps_since_rebalance = 0;
       }
     }
@@ -749,7 +749,7 @@ struct StatefulBackend::Impl {
     membership_changed = false;
     Handshake();
     announced = owners;
-    accounting.Count(identity ? "split_handshakes" : "resampling_handshakes");
+    accounting.Count(identity ? Counter::kSplitHandshakes : Counter::kResamplingHandshakes);
   }
 
   bool Believed(const Member& member, const PatchKey& key) const {
@@ -837,14 +837,14 @@ struct StatefulBackend::Impl {
           p.transfer = ++transfer_counter;
           p.particles_bytes = MakeParticles(member, slots, p.transfer, {}, patches);
           SendControlBytes(member, "Particles", p.particles_bytes);
-          accounting.Count("particles_transferred", static_cast<double>(slots.size()));
-          accounting.Count("patches_transferred", static_cast<double>(patches));
+          accounting.Count(Counter::kParticlesTransferred, static_cast<double>(slots.size()));
+          accounting.Count(Counter::kPatchesTransferred, static_cast<double>(patches));
           p.stage = Progress::Stage::kAwaitAck;
           p.resent = false;
           member.last_heard = Clock::now();
         } else if (auto* recover = std::get_if<Recover>(&body)) {
           if (recover->step == next_step && p.stage == Progress::Stage::kAwaitResample) {
-            accounting.Count("recoveries");
+            accounting.Count(Counter::kRecoveries);
             SendControlBytes(member, sync_type, sync_bytes);
           }
         } else if (auto* ack = std::get_if<ParticlesAck>(&body)) {
@@ -852,7 +852,7 @@ struct StatefulBackend::Impl {
             p.stage = Progress::Stage::kDone;
         } else if (auto* missing = std::get_if<MissingPatches>(&body)) {
           if (p.stage != Progress::Stage::kAwaitAck || missing->request != p.transfer) continue;
-          accounting.Count("missing_patch_rounds");
+          accounting.Count(Counter::kMissingPatchRounds);
           KeySet force(missing->patches.begin(), missing->patches.end());
           for (const PatchKey& key : missing->patches) member.sent.erase(key);
           std::size_t patches = 0;
@@ -860,11 +860,11 @@ struct StatefulBackend::Impl {
           // A worker whose cache cannot hold what it was believed to hold may keep missing
           // something: after a few rounds every patch goes along.
           const bool everything = ++p.missing_rounds >= 3;
-          if (everything) accounting.Count("full_particle_transfers");
+          if (everything) accounting.Count(Counter::kFullParticleTransfers);
           p.particles_bytes =
               MakeParticles(member, p.slots, p.transfer, force, patches, everything);
           SendControlBytes(member, "Particles", p.particles_bytes);
-          accounting.Count("patches_transferred", static_cast<double>(patches));
+          accounting.Count(Counter::kPatchesTransferred, static_cast<double>(patches));
         }
       }
       const auto now = Clock::now();
@@ -875,7 +875,7 @@ struct StatefulBackend::Impl {
         const auto silent = now - member.last_heard;
         if (silent > options.resend_after && !p.resent) {
           p.resent = true;
-          accounting.Count("sync_resends");
+          accounting.Count(Counter::kSyncResends);
           if (p.stage == Progress::Stage::kAwaitResample)
             SendControlBytes(member, sync_type, sync_bytes);
           else

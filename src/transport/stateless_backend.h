@@ -1,14 +1,13 @@
 #pragma once
-// The Stateless architecture (paper, Section III-B.1): a work queue of particle indexes and one
-// requester thread per worker, local or remote. A remote requester sends a WorkPackage (the
-// particle's map, pose, the scan and the matcher options) and waits for the WorkReply (pose,
-// weight and the changed map cells) with a timeout; on a timeout or a broken worker it puts the
-// index back for another requester. Faster workers simply take more indexes.
+// The Stateless architecture (paper, Section III-B.1): a work queue of particle slots, one
+// requester per remote worker and local threads. A requester sends a WorkPackage (the particle's
+// map, pose, the scan and the matcher options) and waits for the WorkReply (pose, weight and the
+// changed map cells); on a timeout or a broken worker its slots go back for another executor.
+// Faster executors simply take more slots. The decisions are in stateless.h; this is the loop.
 //
 // Beyond the paper: a worker keeps the patches it has seen, so a WorkPackage names every patch but
-// carries only those the worker is believed to lack (a MissingPatches answer corrects a wrong
-// belief), and each requester first takes the particles whose parents it matched last, whose
-// patches its worker already holds.
+// carries only those the worker lacks (patch_sync.h), or just names the map the worker made for
+// the slot at its last step; each executor first takes the particles whose parents it matched.
 
 #include <chrono>
 #include <memory>
@@ -18,20 +17,18 @@
 #include <nlohmann/json.hpp>
 
 #include "filter/matching_backend.h"
-#include "transport/wire_codec.h"
+#include "transport/codec.h"
 
 namespace dgmap::transport {
 
 struct StatelessOptions {
   std::vector<std::string> endpoints;  // workers (tcp://HOST:PORT)
-  int local_threads = 0;               // requesters that match in this process (shared memory)
+  int local_threads = 0;               // executors that match in this process (shared memory)
   std::chrono::milliseconds request_timeout{2000};
   std::chrono::milliseconds retry_interval{250};  // a silent worker is pinged this often
   // How long Start waits for the workers to answer a first ping (later ones join when they answer).
   std::chrono::milliseconds join_wait{1500};
-  // Requests a remote requester keeps at its worker (the worker starts on the next while the
-  // answer to the last travels back).
-  int pipeline_depth = 2;
+  int pipeline_depth = 2;  // requests a requester keeps at its worker
   // Particles per WorkPackage at most (0: from N and the number of workers, 1 to 8).
   int batch = 0;
   // Changes from replies a map may gather before they are applied to its patches here.

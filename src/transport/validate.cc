@@ -5,6 +5,12 @@
 #include <cmath>
 #include <unordered_map>
 
+#include <spdlog/spdlog.h>
+
+#include <atomic>
+#include <chrono>
+#include <mutex>
+
 namespace dgmap::transport {
 namespace {
 
@@ -262,5 +268,34 @@ std::string_view KindName(const wire::Envelope& envelope) {
       ->message_type()
       ->name();
 }
+
+namespace {
+std::atomic<std::uint64_t> rejected_frames{0};
+}  // namespace
+
+void LogRejected(std::string_view where, std::string_view reason) {
+  ++rejected_frames;
+  // At most 10 lines per second, so that a peer flooding garbage cannot flood the log.
+  using Clock = std::chrono::steady_clock;
+  static std::mutex mutex;
+  static Clock::time_point window_start;
+  static int lines_in_window = 0;
+  static std::uint64_t suppressed = 0;
+  std::lock_guard lock(mutex);
+  const Clock::time_point now = Clock::now();
+  if (now - window_start > std::chrono::seconds(1)) {
+    if (suppressed > 0) spdlog::warn("({} more rejected messages not logged)", suppressed);
+    window_start = now;
+    lines_in_window = 0;
+    suppressed = 0;
+  }
+  if (++lines_in_window > 10) {
+    ++suppressed;
+    return;
+  }
+  spdlog::warn("rejected a message on {}: {}", where, reason);
+}
+
+std::uint64_t RejectedFrames() { return rejected_frames.load(); }
 
 }  // namespace dgmap::transport

@@ -20,6 +20,10 @@ void Validate(const wire::Envelope& envelope, const DecodeLimits& limits);
 // The message kind's name as in wire.proto ("WorkPackage", …; "none" without a body).
 std::string_view KindName(const wire::Envelope& envelope);
 
+// Logs a rejected frame or message at warning level, at most a few lines per second.
+void LogRejected(std::string_view where, std::string_view reason);
+std::uint64_t RejectedFrames();  // so far in this process
+
 // Registers the validator of one message kind (at static initialisation, beside its checks).
 template <typename Message>
 struct Validator {

@@ -24,8 +24,6 @@
 
 namespace dgmap::transport {
 
-using Time = std::chrono::steady_clock::time_point;
-
 // Matching one slot of the step being processed.
 struct SessionTask {
   std::uint64_t step = 0;
