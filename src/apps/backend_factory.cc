@@ -2,7 +2,7 @@
 
 #include <cstdlib>
 
-#include "transport/sockets.h"
+#include "transport/link.h"
 #include "transport/stateful_backend.h"
 #include "transport/stateless_backend.h"
 #include "transport/threads_backend.h"
@@ -33,12 +33,13 @@ nlohmann::json WithSpawned(nlohmann::json accounting,
 
 BackendHandle MakeBackend(const config::Parameters& parameters, int spawn_workers) {
   const config::DistributedOptions& distributed = parameters.distributed;
+  const std::string mode(config::ModeName(distributed.mode));
   BackendHandle handle;
-  if (distributed.mode == "classical" || distributed.mode == "threads") {
+  if (distributed.mode == config::Mode::kClassical || distributed.mode == config::Mode::kThreads) {
     if (spawn_workers > 0 || !distributed.workers.empty())
-      throw config::ParameterError("mode " + distributed.mode +
+      throw config::ParameterError("mode " + mode +
                                    " takes no workers; use --mode stateless or stateful");
-    if (distributed.mode == "classical") {
+    if (distributed.mode == config::Mode::kClassical) {
       handle.backend = std::make_unique<filter::InProcessBackend>();
     } else {
       auto backend = std::make_unique<transport::ThreadsBackend>(distributed.local_workers);
@@ -50,14 +51,16 @@ BackendHandle MakeBackend(const config::Parameters& parameters, int spawn_worker
     }
     return handle;
   }
-  if (distributed.mode != "stateless" && distributed.mode != "stateful")
-    throw config::ParameterError("mode '" + distributed.mode + "' is not available in this build");
   if (spawn_workers < 0) throw config::ParameterError("--spawn-workers must not be negative");
   std::vector<std::string> endpoints = distributed.workers;
   if (endpoints.empty() && spawn_workers == 0 && distributed.local_workers == 0)
     throw config::ParameterError(
-        "mode " + distributed.mode +
-        " needs workers: --workers EP1,EP2, --spawn-workers K or --local-workers L");
+        "mode " + mode + " needs workers: --workers EP1,EP2, --spawn-workers K or --local-workers L");
+  if (distributed.mode == config::Mode::kStateful && !distributed.split.empty() &&
+      distributed.split.size() != endpoints.size() + static_cast<std::size_t>(spawn_workers))
+    throw config::ParameterError("--split has " + std::to_string(distributed.split.size()) +
+                                 " counts for " +
+                                 std::to_string(endpoints.size() + spawn_workers) + " workers");
   transport::LogToStandardError(spdlog::level::warn);
   transport::KeepFreedMemory();
   auto spawned = std::make_shared<std::vector<transport::WorkerProcess>>();
@@ -68,7 +71,7 @@ BackendHandle MakeBackend(const config::Parameters& parameters, int spawn_worker
     endpoints.push_back(spawned->back().endpoint());
   }
   handle.resources = spawned;
-  if (distributed.mode == "stateless") {
+  if (distributed.mode == config::Mode::kStateless) {
     transport::StatelessOptions options;
     options.endpoints = endpoints;
     options.local_threads = distributed.local_workers;
@@ -81,17 +84,7 @@ BackendHandle MakeBackend(const config::Parameters& parameters, int spawn_worker
     options.endpoints = endpoints;
     options.local_threads = distributed.local_workers;
     options.split = distributed.split;
-    try {
-      transport::ParseSplit(options.split);
-    } catch (const std::invalid_argument& error) {
-      throw config::ParameterError(std::string("--split: ") + error.what());
-    }
-    std::unique_ptr<transport::StatefulBackend> backend;
-    try {
-      backend = std::make_unique<transport::StatefulBackend>(options);
-    } catch (const std::invalid_argument& error) {
-      throw config::ParameterError(error.what());
-    }
+    auto backend = std::make_unique<transport::StatefulBackend>(options);
     transport::StatefulBackend* raw = backend.get();
     handle.accounting = [raw, spawned] { return WithSpawned(raw->AccountingJson(), *spawned); };
     handle.backend = std::move(backend);

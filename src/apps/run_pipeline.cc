@@ -156,7 +156,7 @@ RunSummary RunSlam(const RunRequest& request) {
   stats["input"] = request.log.string();
   stats["seed"] = request.parameters.slam.filter.seed;
   stats["particles"] = request.parameters.slam.filter.particles;
-  stats["mode"] = request.parameters.distributed.mode;
+  stats["mode"] = config::ModeName(request.parameters.distributed.mode);
   stats["scans_read"] = summary.scans_read;
   stats["scans_processed"] = summary.scans_processed;
   stats["interrupted"] = summary.interrupted;

@@ -158,7 +158,7 @@ TEST(RunSlam, UnknownModeIsRejectedBeforeAnythingIsWritten) {
   RunRequest request = Request("intel", "intel.orig.bag", "mode");
   request.relations.clear();
   request.max_scans = 10;
-  request.parameters.distributed.mode = "classical";
+  request.parameters.distributed.mode = config::Mode::kClassical;
   request.parameters.distributed.workers = {"tcp://127.0.0.1:1"};
   EXPECT_THROW(RunSlam(request), std::exception);
   EXPECT_FALSE(std::filesystem::exists(request.out / "trajectory.tum"));

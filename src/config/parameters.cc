@@ -144,12 +144,37 @@ const std::vector<Entry>& Entries() {
       Real("transform_publish_period", [](Parameters& p) -> double& { return p.node.transform_publish_period; }, 0.0),
       Real("tf_delay", [](Parameters& p) -> double& { return p.node.tf_delay; }, 0.0),
       // Distribution (ours).
-      Text("mode", [](Parameters& p) -> std::string& { return p.distributed.mode; }),
+      {"mode",
+       [](Parameters& p, const std::string& value, std::string_view origin) {
+         for (Mode mode : {Mode::kClassical, Mode::kThreads, Mode::kStateless, Mode::kStateful})
+           if (value == ModeName(mode)) return void(p.distributed.mode = mode);
+         BadValue(origin, "mode", value, "classical, threads, stateless or stateful");
+       },
+       [](const Parameters& p) { return nlohmann::json(ModeName(p.distributed.mode)); }},
       {"workers",
        [](Parameters& p, const std::string& value, std::string_view) { p.distributed.workers = SplitList(value); },
        [](const Parameters& p) { return nlohmann::json(p.distributed.workers); }},
       Integer("local_workers", [](Parameters& p) -> int& { return p.distributed.local_workers; }, 0, 1024),
-      Text("split", [](Parameters& p) -> std::string& { return p.distributed.split; }),
+      {"split",
+       [](Parameters& p, const std::string& value, std::string_view origin) {
+         std::vector<int> counts;
+         if (value != "auto")
+           for (const std::string& item : SplitList(value)) {
+             const long long count = ParseInteger(origin, "split", item);
+             if (count < 0 || count > 100000) BadValue(origin, "split", value, "auto or counts per worker");
+             counts.push_back(static_cast<int>(count));
+           }
+         if (value != "auto" && counts.empty()) BadValue(origin, "split", value, "auto or counts per worker");
+         p.distributed.split = counts;
+       },
+       [](const Parameters& p) {
+         std::string text;
+         for (int count : p.distributed.split) {
+           if (!text.empty()) text += ',';
+           text += std::to_string(count);
+         }
+         return nlohmann::json(text.empty() ? "auto" : text);
+       }},
       // The trajectory output (ours).
       {"trajectory_between_updates",
        [](Parameters& p, const std::string& value, std::string_view origin) {
@@ -173,12 +198,20 @@ const std::vector<Entry>& Entries() {
 
 }  // namespace
 
+std::string_view ModeName(Mode mode) {
+  switch (mode) {
+    case Mode::kThreads: return "threads";
+    case Mode::kStateless: return "stateless";
+    case Mode::kStateful: return "stateful";
+    case Mode::kClassical: break;
+  }
+  return "classical";
+}
+
 void SetParameter(Parameters& parameters, std::string_view name, const std::string& value, std::string_view origin) {
   for (const Entry& entry : Entries()) {
     if (entry.name == name) {
       entry.set(parameters, value, origin);
-      if (name == "mode" && value != "classical" && value != "threads" && value != "stateless" && value != "stateful")
-        BadValue(origin, name, value, "classical, threads, stateless or stateful");
       return;
     }
   }

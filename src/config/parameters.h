@@ -28,13 +28,16 @@ struct NodeOptions {
 };
 
 // Where the per-particle work runs (our parameters; see the README).
+enum class Mode { kClassical, kThreads, kStateless, kStateful };
+std::string_view ModeName(Mode mode);  // "classical", … as the parameter takes it
+
 struct DistributedOptions {
-  // classical | threads | stateless | stateful. By default one matching thread per core (threads
-  // with local_workers 0); classical is the single-thread reference. Every mode gives the same bits.
-  std::string mode = "threads";
-  std::vector<std::string> workers;     // ZeroMQ endpoints of remote workers
-  int local_workers = 0;                // threads of the main robot that match too (threads: 0 = one per core)
-  std::string split = "auto";           // stateful: "auto" or counts per worker, e.g. "10,10,10"
+  // By default one matching thread per core (threads with local_workers 0); classical is the
+  // single-thread reference. Every mode gives the same bits.
+  Mode mode = Mode::kThreads;
+  std::vector<std::string> workers;  // ZeroMQ endpoints of remote workers
+  int local_workers = 0;  // threads of the main robot that match too (threads: 0 = one per core)
+  std::vector<int> split;  // stateful: particles per worker ("10,10,10"); empty: "auto"
 };
 
 struct Parameters {

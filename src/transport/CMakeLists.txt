@@ -26,15 +26,13 @@ add_library(dgmap_transport
   link.cc
   patch_cache.cc
   patch_sync.cc
-  sockets.cc
+  stateful.cc
   stateful_backend.cc
   stateless.cc
   stateless_backend.cc
   thread_pool.cc
-  thread_team.cc
   threads_backend.cc
   validate.cc
-  wire_codec.cc
   worker_process.cc
   worker_server.cc
   worker_session.cc)
@@ -45,7 +43,7 @@ target_link_libraries(dgmap_app_libraries INTERFACE dgmap_transport)
 
 # The shared back-end suite and the robustness tests start real `dgmap worker` processes.
 dgmap_test(transport_test
-  SOURCES backend_suite_test.cc cli_test.cc keyed_map_test.cc patch_sync_test.cc robustness_test.cc
-    stateless_test.cc wire_codec_test.cc worker_session_test.cc
+  SOURCES backend_suite_test.cc cli_test.cc codec_test.cc keyed_map_test.cc patch_sync_test.cc
+    robustness_test.cc stateful_test.cc stateless_test.cc worker_session_test.cc
   LIBS dgmap_transport dgmap_io spdlog::spdlog)
 add_dependencies(transport_test dgmap)

@@ -59,7 +59,7 @@ BackendKind Stateless(int workers, int local) {
           }};
 }
 
-BackendKind Stateful(int workers, int local, std::string split, std::string label) {
+BackendKind Stateful(int workers, int local, std::vector<int> split, std::string label) {
   return {"Stateful" + std::to_string(workers) + "W" + std::to_string(local) + "L" + label,
           [=](const auto&) {
             StatefulOptions options;
@@ -78,10 +78,10 @@ std::vector<BackendKind> Kinds() {
       Stateless(1, 0),
       Stateless(3, 0),
       Stateless(2, 1),
-      Stateful(1, 0, "auto", "Auto"),
-      Stateful(3, 0, "auto", "Auto"),
-      Stateful(2, 1, "auto", "Auto"),
-      Stateful(2, 0, "3,4", "Split34"),
+      Stateful(1, 0, {}, "Auto"),
+      Stateful(3, 0, {}, "Auto"),
+      Stateful(2, 1, {}, "Auto"),
+      Stateful(2, 0, {3, 4}, "Split34"),
   };
 }
 

@@ -8,7 +8,6 @@
 #include <spdlog/sinks/stdout_color_sinks.h>
 
 #include <cerrno>
-#include <mutex>
 #include <random>
 
 #include <zmq_addon.hpp>
@@ -23,8 +22,8 @@ std::string MemberTopic(std::uint32_t member) {
 }
 
 Link::Link(zmq::context_t& context, zmq::socket_type type, std::string name,
-           const DecodeLimits& limits)
-    : context_(&context), type_(type), name_(std::move(name)), limits_(limits) {
+           const DecodeLimits& limits, std::uint64_t run)
+    : context_(&context), type_(type), name_(std::move(name)), limits_(limits), run_(run) {
   Open();
 }
 
@@ -37,32 +36,18 @@ void Link::Open() {
   // Reconnect quickly to a worker that restarts, but do not hammer a dead address.
   socket_.set(zmq::sockopt::reconnect_ivl, 100);
   socket_.set(zmq::sockopt::reconnect_ivl_max, 500);
-  if (immediate_) socket_.set(zmq::sockopt::immediate, 1);
-  for (const std::string& topic : topics_) socket_.set(zmq::sockopt::subscribe, topic);
-  if (!connected_.empty()) socket_.connect(connected_);
 }
-
-void Link::Bind(const std::string& endpoint) { socket_.bind(endpoint); }
 
 void Link::Connect(const std::string& endpoint, bool immediate) {
   connected_ = endpoint;
   immediate_ = immediate;
-  if (immediate) socket_.set(zmq::sockopt::immediate, 1);
+  socket_.set(zmq::sockopt::immediate, immediate ? 1 : 0);
   socket_.connect(endpoint);
 }
 
-void Link::Subscribe(std::string_view topic) {
-  topics_.emplace_back(topic);
-  socket_.set(zmq::sockopt::subscribe, topic);
-}
-
-void Link::Reopen() { Open(); }
-
-std::string Link::LastEndpoint() const { return socket_.get(zmq::sockopt::last_endpoint); }
-
-void Link::Charge(Accounting* accounting, int member) {
-  accounting_ = accounting;
-  member_ = member;
+void Link::Reopen() {
+  Open();
+  if (!connected_.empty()) Connect(connected_, immediate_);
 }
 
 bool Link::Send(wire::Envelope& envelope, std::string_view route, std::span<const int> charged) {
@@ -79,14 +64,13 @@ bool Link::Send(wire::Envelope& envelope, std::string_view route, std::span<cons
     return false;  // EHOSTUNREACH and the like: the peer is gone
   }
   if (accounting_ != nullptr) {
-    const std::string_view kind = KindName(envelope);
-    if (charged.empty()) accounting_->Sent(member_, kind, bytes.size());
-    for (int member : charged) accounting_->Sent(member, kind, bytes.size());
+    if (charged.empty()) accounting_->Sent(member_, KindName(envelope), bytes.size());
+    for (int member : charged) accounting_->Sent(member, KindName(envelope), bytes.size());
   }
   return true;
 }
 
-Reception Link::Receive(Frame& frame) {
+Link::Reception Link::Receive(Frame& frame) {
   std::vector<zmq::message_t> parts;
   try {
     if (!zmq::recv_multipart(socket_, std::back_inserter(parts), zmq::recv_flags::dontwait))
@@ -97,11 +81,6 @@ Reception Link::Receive(Frame& frame) {
   }
   const std::size_t expected =
       type_ == zmq::socket_type::router || type_ == zmq::socket_type::sub ? 2 : 1;
-  if (parts.size() != expected) {
-    LogRejected(name_, "a message of " + std::to_string(parts.size()) + " parts, expected " +
-                           std::to_string(expected));
-    return Reception::kRejected;
-  }
   zmq::message_t& body = parts.back();
   frame.bytes = body.size();
   frame.route = expected == 2 ? parts.front().to_string() : std::string();
@@ -111,6 +90,8 @@ Reception Link::Receive(Frame& frame) {
     frame.peer_address.clear();  // not over tcp
   }
   const bool valid = Guarded(name_, [&] {
+    if (parts.size() != expected)
+      throw DecodeError("a message of " + std::to_string(parts.size()) + " parts");
     if (body.size() > limits_.max_message_bytes || body.size() == 0)
       throw DecodeError("a frame of " + std::to_string(body.size()) + " bytes");
     // ParseFromArray rejects truncated and malformed input (it never reads past the size).
@@ -119,8 +100,7 @@ Reception Link::Receive(Frame& frame) {
     Validate(frame.envelope, limits_);
     if (run_ != 0 && frame.envelope.run_id() != run_)
       throw DecodeError("a " + std::string(KindName(frame.envelope)) + " of run " +
-                        std::to_string(frame.envelope.run_id()) + ", not of this run " +
-                        std::to_string(run_));
+                        std::to_string(frame.envelope.run_id()) + ", not of this run");
   });
   if (!valid) return Reception::kRejected;
   if (accounting_ != nullptr && member_ != Accounting::kLocal)
@@ -137,27 +117,30 @@ void Poll(std::vector<zmq::pollitem_t>& items, std::chrono::milliseconds timeout
   }
 }
 
-Wakeup::Wakeup() : fd_(eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC)) {
+Inbox::Inbox() : fd_(eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC)) {
   if (fd_ < 0) throw std::runtime_error("eventfd failed");
 }
-Wakeup::~Wakeup() { close(fd_); }
 
-void Wakeup::Notify() {
+Inbox::~Inbox() { close(fd_); }
+
+void Inbox::Post(std::function<void()> then) {
+  {
+    std::lock_guard lock(mutex_);
+    posted_.push_back(std::move(then));
+  }
   const std::uint64_t one = 1;
   [[maybe_unused]] const ssize_t written = write(fd_, &one, sizeof one);
 }
 
-void Wakeup::Clear() {
+void Inbox::RunAll() {
   std::uint64_t count = 0;
   [[maybe_unused]] const ssize_t read_bytes = read(fd_, &count, sizeof count);
-}
-
-
-std::string EndpointHost(std::string_view endpoint) {
-  const auto scheme = endpoint.find("://");
-  if (scheme == std::string_view::npos) return "";
-  const std::string_view rest = endpoint.substr(scheme + 3);
-  return std::string(rest.substr(0, rest.rfind(':')));
+  std::vector<std::function<void()>> posted;
+  {
+    std::lock_guard lock(mutex_);
+    posted.swap(posted_);
+  }
+  for (auto& then : posted) then();
 }
 
 std::uint32_t EndpointPort(std::string_view endpoint) {
@@ -171,8 +154,9 @@ wire::WorkerLoad ProcessLoad(double busy_seconds) {
   getrusage(RUSAGE_SELF, &usage);
   wire::WorkerLoad load;
   load.set_busy_seconds(busy_seconds);
-  load.set_cpu_seconds(static_cast<double>(usage.ru_utime.tv_sec + usage.ru_stime.tv_sec) +
-                       1e-6 * static_cast<double>(usage.ru_utime.tv_usec + usage.ru_stime.tv_usec));
+  load.set_cpu_seconds(
+      static_cast<double>(usage.ru_utime.tv_sec + usage.ru_stime.tv_sec) +
+      1e-6 * static_cast<double>(usage.ru_utime.tv_usec + usage.ru_stime.tv_usec));
   load.set_wall_seconds(
       std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
   return load;

@@ -1,11 +1,13 @@
 #pragma once
 // The link layer. Every message a role sends or receives goes through a Link: it owns one ZeroMQ
 // socket and does the envelope (protocol version, run, sequence), the encoding, the limits and
-// the checks on receipt (validate.h), the byte accounting and the log of rejected frames. Also
+// the checks on receipt (validate.h), the byte accounting and the log of what it rejects. Also
 // here: the topics of the Stateful broadcast, polling, and the process facts workers report.
 
 #include <chrono>
 #include <cstdint>
+#include <functional>
+#include <mutex>
 #include <span>
 #include <string>
 #include <string_view>
@@ -18,8 +20,6 @@
 #include "transport/validate.h"
 
 namespace dgmap::transport {
-
-enum class Reception { kNothing, kRejected, kMessage };
 
 struct Frame {
   wire::Envelope envelope;
@@ -34,46 +34,45 @@ inline constexpr std::string_view kAllTopic = "all";
 
 class Link {
  public:
+  // run (not 0): envelopes sent get it, and a message of another run is rejected.
   Link(zmq::context_t& context, zmq::socket_type type, std::string name,
-       const DecodeLimits& limits);
+       const DecodeLimits& limits, std::uint64_t run = 0);
 
-  void Bind(const std::string& endpoint);
+  void Bind(const std::string& endpoint) { socket_.bind(endpoint); }
   // immediate: sends fail while no connection is up, instead of waiting in a queue.
   void Connect(const std::string& endpoint, bool immediate = false);
-  void Subscribe(std::string_view topic);
-  // A fresh socket with the same options and connection (Lazy Pirate: nothing late gets in).
+  void Subscribe(std::string_view topic) { socket_.set(zmq::sockopt::subscribe, topic); }
+  // A fresh socket, connected again (Lazy Pirate: nothing late gets in). Not for SUB links.
   void Reopen();
-  std::string LastEndpoint() const;
-
-  // Envelopes sent get `run`, and a message of another run is rejected (0: any run; the sender
-  // sets each envelope's run).
-  void SetRun(std::uint64_t run) { run_ = run; }
+  std::string LastEndpoint() const { return socket_.get(zmq::sockopt::last_endpoint); }
   // Bytes sent and received are charged to `member` of `accounting` by message kind.
-  void Charge(Accounting* accounting, int member);
+  void Charge(Accounting* accounting, int member) { accounting_ = accounting, member_ = member; }
 
   // Stamps the envelope and sends it after `route` (ROUTER: identity, PUB: topic), if any,
   // without blocking; false when it cannot go now. `charged`: the members to charge instead.
   bool Send(wire::Envelope& envelope, std::string_view route = {},
             std::span<const int> charged = {});
-  // Takes one message if one is there now; a malformed, oversized or foreign one is logged and
-  // reported as kRejected.
-  Reception Receive(Frame& frame);
+  // Hands each message there is now (256 at most) to handle(frame), each in its own error
+  // boundary; a malformed, oversized or foreign one is logged, and reported to rejected().
+  template <typename Handle, typename Rejected = void (*)()>
+  void Drain(Handle&& handle, Rejected&& rejected = [] {});
 
   zmq::pollitem_t PollItem() { return {socket_.handle(), 0, ZMQ_POLLIN, 0}; }
   const std::string& name() const { return name_; }
 
  private:
+  enum class Reception { kNothing, kRejected, kMessage };
+  Reception Receive(Frame& frame);
   void Open();
 
   zmq::context_t* context_;
   zmq::socket_type type_;
   std::string name_;
   DecodeLimits limits_;
+  std::uint64_t run_;
   zmq::socket_t socket_;
   std::string connected_;
   bool immediate_ = false;
-  std::vector<std::string> topics_;
-  std::uint64_t run_ = 0;
   std::uint64_t sequence_ = 0;
   Accounting* accounting_ = nullptr;
   int member_ = Accounting::kLocal;
@@ -81,21 +80,6 @@ class Link {
 
 // Waits at most `timeout` until one of `items` is ready; a signal ends the wait early.
 void Poll(std::vector<zmq::pollitem_t>& items, std::chrono::milliseconds timeout);
-
-// Lets another thread end a Poll (an eventfd among the poll items).
-class Wakeup {
- public:
-  Wakeup();
-  ~Wakeup();
-  Wakeup(const Wakeup&) = delete;
-  Wakeup& operator=(const Wakeup&) = delete;
-  void Notify();
-  void Clear();
-  zmq::pollitem_t PollItem() const { return {nullptr, fd_, ZMQ_POLLIN, 0}; }
-
- private:
-  int fd_;
-};
 
 // The error boundary of one message: a DecodeError or any other exception from `handle` is
 // logged against `where` and the message dropped; returns whether it went through.
@@ -112,9 +96,35 @@ bool Guarded(std::string_view where, Handle&& handle) {
   return false;
 }
 
-// tcp://host:port → host; "" when the endpoint has no host part.
-std::string EndpointHost(std::string_view endpoint);
-std::uint32_t EndpointPort(std::string_view endpoint);
+template <typename Handle, typename Rejected>
+void Link::Drain(Handle&& handle, Rejected&& rejected) {
+  Frame frame;
+  for (int i = 0; i < 256; ++i) {
+    const Reception reception = Receive(frame);
+    if (reception == Reception::kNothing) return;
+    if (reception == Reception::kRejected) rejected();
+    if (reception == Reception::kMessage) Guarded(name_, [&] { handle(frame); });
+  }
+}
+
+// What tasks on other threads leave to the thread that polls the links (PollItem wakes it).
+class Inbox {
+ public:
+  Inbox();
+  ~Inbox();
+  Inbox(const Inbox&) = delete;
+  Inbox& operator=(const Inbox&) = delete;
+  void Post(std::function<void()> then);
+  void RunAll();
+  zmq::pollitem_t PollItem() const { return {nullptr, fd_, ZMQ_POLLIN, 0}; }
+
+ private:
+  int fd_;  // an eventfd
+  std::mutex mutex_;
+  std::vector<std::function<void()>> posted_;
+};
+
+std::uint32_t EndpointPort(std::string_view endpoint);  // tcp://host:port → port
 
 // What workers report: user + system CPU time of this process, and its age.
 wire::WorkerLoad ProcessLoad(double busy_seconds);

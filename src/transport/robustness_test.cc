@@ -15,7 +15,6 @@
 #include "io/log_reader.h"
 #include "testing/paths.h"
 #include "testing/synthetic_room.h"
-#include "transport/sockets.h"
 #include "transport/stateful_backend.h"
 #include "transport/stateless_backend.h"
 #include "transport/test_support.h"
@@ -260,41 +259,48 @@ std::vector<std::string> GarbageFrames(std::uint64_t run_id) {
   }
   frames.push_back("");
   // A valid WorkPackage, cut short at every length, and one of another protocol version.
-  WorkPackage package;
-  package.scan = dgmap::testing::SimulateScan(dgmap::testing::Room(), {0, 0, 0}, 181);
-  package.slots = {2};
-  package.work.resize(1);
-  package.patches.maps.push_back({{1, 2, 3, 4}});
-  package.patches.contents.push_back({{1, 2, 3, 4}, false, {{5, grid::Cell{1, 2, 3, 4}}}});
-  const std::string valid = Encode({kProtocolVersion, run_id, 1, package});
+  wire::Envelope package;
+  wire::WorkPackage& work = *package.mutable_work_package();
+  *work.mutable_scan() =
+      ToProto(dgmap::testing::SimulateScan(dgmap::testing::Room(), {0, 0, 0}, 181));
+  *work.mutable_matcher() = ToProto(matching::MatcherOptions{});
+  *work.mutable_grid() = ToProto(grid::GridOptions{});
+  work.add_slot(2);
+  for (int i = 0; i < 3; ++i) work.add_predicted(0.0);
+  work.set_patches(
+      CompressBundle({{{{1, 2, 3, 4}}}, {{{1, 2, 3, 4}, false, {{5, grid::Cell{1, 2, 3, 4}}}}}}));
+  const std::string valid = test::Encoded(package, run_id);
   for (std::size_t length = 1; length < valid.size(); length += 7)
     frames.push_back(valid.substr(0, length));
-  frames.push_back(Encode({kProtocolVersion + 1, run_id, 2, Ping{}}));
+  wire::Envelope ping;
+  ping.mutable_ping();
+  frames.push_back(test::Encoded(ping, run_id, kProtocolVersion + 1));
   // Decodable, but with options that would make a worker loop or allocate without end.
-  WorkPackage hostile = package;
-  hostile.matcher.iterations = 1 << 30;
-  hostile.matcher.kernelSize = 100000;
-  frames.push_back(Encode({kProtocolVersion, run_id, 3, hostile}));
+  wire::Envelope hostile = package;
+  hostile.mutable_work_package()->mutable_matcher()->set_iterations(1 << 30);
+  hostile.mutable_work_package()->mutable_matcher()->set_kernel_size(100000);
+  frames.push_back(test::Encoded(hostile, run_id));
   // A zstd "bomb": a bundle that claims to inflate to more than the limit.
-  wire::Envelope bomb = ToProto(Envelope{kProtocolVersion, run_id, 4, package});
+  wire::Envelope bomb = package;
   std::string bomb_patches = bomb.work_package().patches();
   if (bomb_patches.size() > 12)
     bomb_patches[5] = static_cast<char>(0xff), bomb_patches[6] = static_cast<char>(0xff);
   bomb.mutable_work_package()->set_patches(bomb_patches);
-  frames.push_back(bomb.SerializeAsString());
+  frames.push_back(test::Encoded(bomb, run_id));
   return frames;
 }
 
 bool AnswersPing(const std::string& endpoint) {
   zmq::context_t context;
-  zmq::socket_t dealer = OpenSocket(context, zmq::socket_type::dealer, {});
+  zmq::socket_t dealer = test::Socket(context, zmq::socket_type::dealer);
   dealer.connect(endpoint);
-  SendFrame(dealer, Encode({kProtocolVersion, 77, 1, Ping{9}}));
-  auto parts = ReceiveParts(dealer, std::chrono::milliseconds(3000));
-  if (!parts || parts->size() != 1) return false;
-  auto envelope = Decode(parts->front().data(), parts->front().size(), {}, 77, "test");
-  return envelope && std::holds_alternative<Pong>(envelope->body) &&
-         std::get<Pong>(envelope->body).nonce == 9;
+  wire::Envelope ping;
+  ping.mutable_ping()->set_nonce(9);
+  test::SendBytes(dealer, test::Encoded(ping, 77));
+  const auto parts = test::ReceiveParts(dealer, std::chrono::milliseconds(3000));
+  if (parts.size() != 1) return false;
+  const auto envelope = test::Decoded(parts.front(), 77);
+  return envelope && envelope->has_pong() && envelope->pong().nonce() == 9;
 }
 
 // Raw bytes on a TCP connection, not even the ZMTP greeting.
@@ -321,14 +327,14 @@ TEST(Garbage, WorkerRejectsGarbageAndTruncatedFramesAndKeepsServing) {
   const std::string endpoint = workers[0].endpoint();
   {
     zmq::context_t context;
-    zmq::socket_t dealer = OpenSocket(context, zmq::socket_type::dealer, {});
+    zmq::socket_t dealer = test::Socket(context, zmq::socket_type::dealer);
     dealer.connect(endpoint);
-    for (const std::string& frame : GarbageFrames(77)) SendFrame(dealer, frame);
-    SendFrame(dealer, "one", true);  // three parts where two are expected
-    SendFrame(dealer, "two", true);
-    SendFrame(dealer, "three");
+    for (const std::string& frame : GarbageFrames(77)) test::SendBytes(dealer, frame);
+    test::SendBytes(dealer, "one", true);  // three parts where two are expected
+    test::SendBytes(dealer, "two", true);
+    test::SendBytes(dealer, "three");
     // Oversized (the worker was told 1 MB): ZeroMQ drops the connection, the worker goes on.
-    SendFrame(dealer, std::string(std::size_t{3} << 20, 'x'));
+    test::SendBytes(dealer, std::string(std::size_t{3} << 20, 'x'));
     std::this_thread::sleep_for(std::chrono::milliseconds(200));
   }
   SendRawTcp(PortOf(endpoint), "GET / HTTP/1.0\r\n\r\n");
@@ -352,7 +358,7 @@ TEST(StatefulWorker, TransfersCompleteWithAnEmptyPatchCache) {
   std::vector<WorkerProcess> workers;
   for (int i = 0; i < 2; ++i) workers.push_back(test::SpawnWorker({"--quiet", "--cache-mb", "0"}));
   StatefulOptions options = FastStateful(test::Endpoints(workers));
-  options.split = "11,19";  // uneven, so that resampling moves particles between the workers
+  options.split = {11, 19};  // uneven, so that resampling moves particles between the workers
   StatefulBackend backend(options);
   test::ExpectSameRun(IntelClassical(), test::Run(backend, IntelPrefix(), IntelOptions()));
   const nlohmann::json accounting = backend.AccountingJson();
@@ -367,23 +373,28 @@ TEST(StatefulWorker, TransfersCompleteWithAnEmptyPatchCache) {
 TEST(StatelessWorker, AsksForTheTableOfABaseMapItDoesNotHave) {
   std::vector<WorkerProcess> workers = test::SpawnWorkers(1);
   zmq::context_t context;
-  zmq::socket_t dealer = OpenSocket(context, zmq::socket_type::dealer, {});
+  zmq::socket_t dealer = test::Socket(context, zmq::socket_type::dealer);
   dealer.connect(workers[0].endpoint());
   const auto frames = dgmap::testing::RoomTour(2);
-  WorkPackage package;
-  package.step = 4;
-  package.slots = {7};
-  package.work.resize(1);
-  package.scan = frames.front().scan;
-  package.patches.maps.push_back({});
-  package.bases = {4};  // "the map you made for slot 7 at step 3"
-  SendFrame(dealer, Encode({kProtocolVersion, 78, 1, package}));
-  auto parts = ReceiveParts(dealer, std::chrono::milliseconds(3000));
-  ASSERT_TRUE(parts && parts->size() == 1);
-  auto envelope = Decode(parts->front().data(), parts->front().size(), {}, 78, "test");
+  wire::Envelope request;
+  wire::WorkPackage& package = *request.mutable_work_package();
+  package.set_step(4);
+  package.add_slot(7);
+  for (int i = 0; i < 3; ++i) package.add_predicted(0.0);
+  *package.mutable_scan() = ToProto(frames.front().scan);
+  *package.mutable_matcher() = ToProto(matching::MatcherOptions{});
+  *package.mutable_grid() = ToProto(grid::GridOptions{});
+  package.set_patches(CompressBundle({{{}}, {}}));
+  package.add_base(4);  // "the map you made for slot 7 at step 3"
+  test::SendBytes(dealer, test::Encoded(request, 78));
+  const auto parts = test::ReceiveParts(dealer, std::chrono::milliseconds(3000));
+  ASSERT_EQ(parts.size(), 1u);
+  const auto envelope = test::Decoded(parts.front(), 78);
   ASSERT_TRUE(envelope);
-  ASSERT_TRUE(std::holds_alternative<MissingPatches>(envelope->body));
-  EXPECT_EQ(std::get<MissingPatches>(envelope->body).need_table, std::vector<std::uint32_t>{7});
+  ASSERT_TRUE(envelope->has_missing_patches());
+  EXPECT_EQ(std::vector<std::uint32_t>(envelope->missing_patches().need_table().begin(),
+                                       envelope->missing_patches().need_table().end()),
+            std::vector<std::uint32_t>{7});
 }
 
 // A "worker" that answers every request with garbage: the requester must reject it, time out and
@@ -391,7 +402,7 @@ TEST(StatelessWorker, AsksForTheTableOfABaseMapItDoesNotHave) {
 TEST(Garbage, StatelessMainRejectsGarbageReplies) {
   std::vector<WorkerProcess> workers = test::SpawnWorkers(1);
   zmq::context_t context;
-  zmq::socket_t liar = OpenSocket(context, zmq::socket_type::router, {});
+  zmq::socket_t liar = test::Socket(context, zmq::socket_type::router);
   liar.bind("tcp://127.0.0.1:*");
   const std::string liar_endpoint = liar.get(zmq::sockopt::last_endpoint);
   std::atomic<bool> stop{false};
@@ -399,15 +410,18 @@ TEST(Garbage, StatelessMainRejectsGarbageReplies) {
     std::vector<std::string> garbage = GarbageFrames(0);
     std::size_t next = 0;
     while (!stop) {
-      auto parts = ReceiveParts(liar, std::chrono::milliseconds(20));
-      if (!parts || parts->size() != 2) continue;
+      const auto parts = test::ReceiveParts(liar, std::chrono::milliseconds(20));
+      if (parts.size() != 2) continue;
       // Pongs are answered honestly (so it looks alive); work gets garbage.
-      auto envelope = Decode((*parts)[1].data(), (*parts)[1].size(), {}, std::nullopt, "liar");
+      const auto envelope = test::Decoded(parts[1], 0);
       std::string reply = garbage[next++ % garbage.size()];
-      if (envelope && std::holds_alternative<Ping>(envelope->body))
-        reply = Encode({kProtocolVersion, envelope->run_id, 1, Pong{}});
-      SendFrame(liar, (*parts)[0].to_string(), true);
-      SendFrame(liar, reply);
+      if (envelope && envelope->has_ping()) {
+        wire::Envelope pong;
+        pong.mutable_pong();
+        reply = test::Encoded(pong, envelope->run_id());
+      }
+      test::SendBytes(liar, parts[0].to_string(), true);
+      test::SendBytes(liar, reply);
     }
   });
   const auto frames = dgmap::testing::RoomTour(50);
@@ -430,7 +444,7 @@ TEST(Garbage, StatefulMainRejectsGarbageOnItsSockets) {
   std::vector<WorkerProcess> workers = test::SpawnWorkers(2);
   StatefulBackend backend(FastStateful(test::Endpoints(workers)));
   zmq::context_t context;
-  zmq::socket_t pusher = OpenSocket(context, zmq::socket_type::push, {});
+  zmq::socket_t pusher = test::Socket(context, zmq::socket_type::push);
   const std::uint64_t rejected_before = RejectedFrames();
   const auto frames = Shorter(500);
   filter::InProcessBackend reference;
@@ -438,14 +452,14 @@ TEST(Garbage, StatefulMainRejectsGarbageOnItsSockets) {
   const test::RunRecord actual = test::Run(backend, frames, IntelOptions(), [&](std::size_t frame) {
     if (frame == 1) pusher.connect(backend.ReplyEndpoint());
     if (frame % 50 != 25) return;
-    for (const std::string& garbage : GarbageFrames(backend.run_id())) SendFrame(pusher, garbage);
+    for (const std::string& garbage : GarbageFrames(backend.run_id()))
+      test::SendBytes(pusher, garbage);
     // Well-formed, but from another run, or claiming to be a member that does not exist.
-    WorkReply forged;
-    forged.member = 0;
-    forged.results.push_back({0, {}});
-    SendFrame(pusher, Encode({kProtocolVersion, backend.run_id() + 1, 1, forged}));
-    forged.member = 99;
-    SendFrame(pusher, Encode({kProtocolVersion, backend.run_id(), 1, forged}));
+    wire::Envelope forged;
+    AddResult(*forged.mutable_work_reply(), 0, {});
+    test::SendBytes(pusher, test::Encoded(forged, backend.run_id() + 1));
+    forged.mutable_work_reply()->set_member(99);
+    test::SendBytes(pusher, test::Encoded(forged, backend.run_id()));
     SendRawTcp(PortOf(backend.ReplyEndpoint()), std::string(5000, '\x01'));
   });
   test::ExpectSameRun(expected, actual);

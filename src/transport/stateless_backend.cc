@@ -71,13 +71,6 @@ struct SlotMap {
   }
 };
 
-struct Completion {
-  int slot;
-  int executor;
-  matching::MatchResult result;
-  double busy_seconds;
-};
-
 }  // namespace
 
 struct StatelessBackend::Impl {
@@ -101,8 +94,7 @@ struct StatelessBackend::Impl {
       const int index = static_cast<int>(remotes.size());
       remotes.push_back({index, endpoint, Requester(times),
                          Link(context, zmq::socket_type::dealer, "stateless requester " + endpoint,
-                              options.limits)});
-      remotes.back().link.SetRun(run_id);
+                              options.limits, run_id)});
       remotes.back().link.Charge(&accounting, index);
     }
   }
@@ -192,14 +184,16 @@ struct StatelessBackend::Impl {
       accounting.Matched(Accounting::kLocal, 1, SecondsSince(start));
       return;
     }
-    std::vector<zmq::pollitem_t> items{wakeup.PollItem()};
+    std::vector<zmq::pollitem_t> items{inbox.PollItem()};
     for (Remote& remote : remotes) items.push_back(remote.link.PollItem());
     Poll(items, std::chrono::duration_cast<std::chrono::milliseconds>(
                     std::max(next - Clock::now(), Time::duration{})));
-    if (items[0].revents & ZMQ_POLLIN) wakeup.Clear();
-    for (std::size_t i = 0; i < remotes.size(); ++i)
-      if (items[i + 1].revents & ZMQ_POLLIN) Drain(remotes[i]);
-    DrainCompletions();
+    for (Remote& remote : remotes)
+      remote.link.Drain([&](Frame& frame) { OnMessage(remote, frame.envelope); },
+                        [&] {  // garbage from the worker: do not trust it with more work now
+                          if (remote.machine.live()) Fail(remote, "sent a message that is not valid");
+                        });
+    inbox.RunAll();
   }
 
   void Drive(Remote& remote, Time now) {
@@ -223,22 +217,9 @@ struct StatelessBackend::Impl {
     }
   }
 
-  void Drain(Remote& remote) {
-    Frame frame;
-    for (int i = 0; i < 64; ++i) {
-      const Reception reception = remote.link.Receive(frame);
-      if (reception == Reception::kNothing) return;
-      if (reception == Reception::kRejected) {
-        // Garbage from the worker: do not trust it with more work now.
-        if (remote.machine.live()) Fail(remote, "sent a message that is not valid");
-        continue;
-      }
-      if (frame.envelope.has_pong()) {
-        if (remote.machine.OnPong()) Joined(remote);
-        continue;
-      }
-      if (step != nullptr) OnReply(remote, frame.envelope);
-    }
+  void OnMessage(Remote& remote, const wire::Envelope& envelope) {
+    if (envelope.has_pong() && remote.machine.OnPong()) Joined(remote);
+    if (!envelope.has_pong() && step != nullptr) OnReply(remote, envelope);
   }
 
   void OnReply(Remote& remote, const wire::Envelope& reply) {
@@ -403,28 +384,16 @@ struct StatelessBackend::Impl {
       const std::vector<int> slots = queue.Take(static_cast<std::size_t>(executor), 1, Alive());
       if (slots.empty()) return;
       local_busy[j] = true;
-      pool.Post([this, slot = slots.front(), executor] {
+      pool.Post([this, slot = slots.front(), executor, j] {
         const Time start = Clock::now();
         const matching::MatchResult result = ProcessLocal(slot);
-        {
-          std::lock_guard lock(completions_mutex);
-          completions.push_back({slot, executor, result, SecondsSince(start)});
-        }
-        wakeup.Notify();
+        const double busy = SecondsSince(start);
+        inbox.Post([this, slot, executor, j, result, busy] {
+          local_busy[j] = false;
+          accounting.Matched(Accounting::kLocal, 1, busy);
+          Finish(slot, result, executor);
+        });
       });
-    }
-  }
-
-  void DrainCompletions() {
-    std::vector<Completion> done;
-    {
-      std::lock_guard lock(completions_mutex);
-      done.swap(completions);
-    }
-    for (const Completion& completion : done) {
-      local_busy[static_cast<std::size_t>(completion.executor) - remotes.size()] = false;
-      accounting.Matched(Accounting::kLocal, 1, completion.busy_seconds);
-      Finish(completion.slot, completion.result, completion.executor);
     }
   }
 
@@ -456,9 +425,7 @@ struct StatelessBackend::Impl {
   std::size_t remaining = 0;
 
   std::vector<bool> local_busy;
-  Wakeup wakeup;
-  std::mutex completions_mutex;
-  std::vector<Completion> completions;
+  Inbox inbox;
   ThreadPool pool;  // last: its threads end before what their tasks use
 };
 

@@ -12,8 +12,11 @@
 #include <string>
 #include <vector>
 
+#include <zmq_addon.hpp>
+
 #include "filter/slam_session.h"
 #include "testing/paths.h"
+#include "transport/validate.h"
 #include "transport/worker_process.h"
 
 namespace dgmap::transport::test {
@@ -54,6 +57,52 @@ inline int FreePort() {
   getsockname(fd, reinterpret_cast<sockaddr*>(&address), &length);
   close(fd);
   return ntohs(address.sin_port);
+}
+
+// --- raw frames, as a peer (or an attacker) sends them
+// ---------------------------------------------
+
+inline zmq::socket_t Socket(zmq::context_t& context, zmq::socket_type type) {
+  zmq::socket_t socket(context, type);
+  socket.set(zmq::sockopt::linger, 0);
+  return socket;
+}
+
+inline void SendBytes(zmq::socket_t& socket, const std::string& bytes, bool more = false) {
+  (void)socket.send(zmq::buffer(bytes), more ? zmq::send_flags::sndmore | zmq::send_flags::dontwait
+                                       : zmq::send_flags::dontwait);
+}
+
+// An envelope stamped as a peer stamps it.
+inline std::string Encoded(wire::Envelope envelope, std::uint64_t run,
+                           std::uint32_t version = kProtocolVersion) {
+  envelope.set_protocol_version(version);
+  envelope.set_run_id(run);
+  envelope.set_sequence(1);
+  return envelope.SerializeAsString();
+}
+
+// The parts of the next message within `timeout` (none: empty).
+inline std::vector<zmq::message_t> ReceiveParts(zmq::socket_t& socket,
+                                                std::chrono::milliseconds timeout) {
+  std::vector<zmq::message_t> parts;
+  zmq::pollitem_t item{socket.handle(), 0, ZMQ_POLLIN, 0};
+  if (zmq::poll(&item, 1, timeout) > 0)
+    (void)zmq::recv_multipart(socket, std::back_inserter(parts), zmq::recv_flags::dontwait);
+  return parts;
+}
+
+// A frame as a valid envelope of `run`, or nothing.
+inline std::optional<wire::Envelope> Decoded(const zmq::message_t& frame, std::uint64_t run) {
+  wire::Envelope envelope;
+  if (!envelope.ParseFromArray(frame.data(), static_cast<int>(frame.size()))) return std::nullopt;
+  try {
+    Validate(envelope, {});
+  } catch (const DecodeError&) {
+    return std::nullopt;
+  }
+  if (run != 0 && envelope.run_id() != run) return std::nullopt;
+  return envelope;
 }
 
 // Everything a run's outputs are made of.

@@ -24,16 +24,6 @@ MapBounds Union(const std::optional<MapBounds>& a, const MapBounds& b) {
   return {x0, y0, x1 - x0, y1 - y0};
 }
 
-// A task's outcome, handed from the compute threads to the I/O thread.
-struct Done {
-  std::shared_ptr<WorkerSession> session;  // Stateful; else a Stateless reply to `identity`
-  SessionTask task;
-  matching::MatchResult result;
-  double busy_seconds = 0.0;
-  std::string identity;
-  wire::Envelope reply;
-};
-
 }  // namespace
 
 struct WorkerServer::Impl {
@@ -63,45 +53,18 @@ struct WorkerServer::Impl {
   void Serve(const std::atomic<bool>& stop) {
     bool ran_task = false;
     while (!stop) {
-      std::vector<zmq::pollitem_t> items = {router.PollItem(), wakeup.PollItem()};
-      std::vector<std::uint64_t> runs;
-      for (auto& [run, session] : sessions) {
-        items.push_back(session.sub.PollItem());
-        runs.push_back(run);
-      }
+      std::vector<zmq::pollitem_t> items = {router.PollItem(), inbox.PollItem()};
+      for (auto& [run, session] : sessions) items.push_back(session.sub.PollItem());
       Poll(items, std::chrono::milliseconds(ran_task ? 0 : 10));
-      if (items[0].revents & ZMQ_POLLIN) DrainRouter();
-      if (items[1].revents & ZMQ_POLLIN) wakeup.Clear();
-      for (std::size_t i = 0; i < runs.size(); ++i)
-        if (items[i + 2].revents & ZMQ_POLLIN) DrainSubscription(runs[i]);
+      router.Drain([this](Frame& frame) { HandleControl(frame); });
+      for (auto& [run, session] : sessions)
+        session.sub.Drain([&, &session = session](Frame& frame) {
+          Send(session, session.machine->OnMessage(frame.envelope, Clock::now()));
+        });
       ran_task = pool.threads() == 0 && pool.RunOne();
-      DrainOutbox();
+      inbox.RunAll();
       for (auto& [run, session] : sessions) Send(session, session.machine->Tick(Clock::now()));
       Expire();
-    }
-  }
-
-  void DrainRouter() {
-    Frame frame;
-    for (int i = 0; i < 256; ++i) {
-      const Reception reception = router.Receive(frame);
-      if (reception == Reception::kNothing) return;
-      if (reception == Reception::kMessage)
-        Guarded("worker " + endpoint, [&] { HandleControl(frame); });
-    }
-  }
-
-  void DrainSubscription(std::uint64_t run) {
-    Frame frame;
-    for (int i = 0; i < 256; ++i) {
-      auto it = sessions.find(run);
-      if (it == sessions.end()) return;
-      const Reception reception = it->second.sub.Receive(frame);
-      if (reception == Reception::kNothing) return;
-      if (reception == Reception::kMessage)
-        Guarded("worker broadcast", [&] {
-          Send(it->second, it->second.machine->OnMessage(frame.envelope, Clock::now()));
-        });
     }
   }
 
@@ -113,7 +76,10 @@ struct WorkerServer::Impl {
       case wire::Envelope::kWorkPackage:
         stateless_runs[run] = Clock::now();
         return pool.Post([this, identity = frame.route, request = std::move(frame.envelope)] {
-          Finish({nullptr, {}, {}, 0.0, identity, RunPackage(request)});
+          auto reply = std::make_shared<wire::Envelope>(RunPackage(request));
+          inbox.Post([this, identity, reply] {
+            if (reply->body_case() != wire::Envelope::BODY_NOT_SET) router.Send(*reply, identity);
+          });
         });
       case wire::Envelope::kPing:
         return ReplyPong(frame.route, run, frame.envelope.ping().nonce());
@@ -157,12 +123,10 @@ struct WorkerServer::Impl {
         "tcp://" + (host.find(':') != std::string::npos ? "[" + host + "]" : host) + ":";
     Session session{std::make_shared<WorkerSession>(run, start, Clock::now(), cache, ProcessLoad,
                                                     options.limits),
-                    Link(context, zmq::socket_type::sub, "worker broadcast", options.limits),
-                    Link(context, zmq::socket_type::push, "worker push", options.limits)};
+                    Link(context, zmq::socket_type::sub, "worker broadcast", options.limits, run),
+                    Link(context, zmq::socket_type::push, "worker push", options.limits, run)};
     session.sub.Subscribe(kAllTopic);
     session.sub.Subscribe(MemberTopic(start.member()));
-    session.sub.SetRun(run);
-    session.push.SetRun(run);
     session.sub.Connect(address + std::to_string(start.broadcast_port()));
     session.push.Connect(address + std::to_string(start.reply_port()));
     // A new StartPackage for a run replaces its session (the main robot resynchronises us).
@@ -182,37 +146,13 @@ struct WorkerServer::Impl {
       pool.Post([this, machine = session.machine, task] {
         const auto start = Clock::now();
         const matching::MatchResult result = machine->Compute(task);
-        Finish({machine, task, result, SecondsSince(start), {}, {}});
+        const double busy = SecondsSince(start);
+        inbox.Post([this, machine, task, result, busy] {
+          auto it = sessions.find(machine->run());
+          if (it != sessions.end() && it->second.machine == machine)  // not replaced since
+            Send(it->second, machine->OnResult(task, result, busy, Clock::now()));
+        });
       });
-  }
-
-  void Finish(Done done) {
-    bool wake = false;
-    {
-      std::lock_guard lock(outbox_mutex);
-      wake = outbox.empty();  // otherwise the I/O thread has been woken and will take it all
-      outbox.push_back(std::move(done));
-    }
-    if (wake && pool.threads() > 0) wakeup.Notify();
-  }
-
-  void DrainOutbox() {
-    std::vector<Done> ready;
-    {
-      std::lock_guard lock(outbox_mutex);
-      ready.swap(outbox);
-    }
-    for (Done& done : ready) {
-      if (!done.session) {
-        if (done.reply.body_case() != wire::Envelope::BODY_NOT_SET)
-          router.Send(done.reply, done.identity);
-        continue;
-      }
-      auto it = sessions.find(done.session->run());
-      if (it == sessions.end() || it->second.machine != done.session) continue;  // replaced
-      Send(it->second,
-           done.session->OnResult(done.task, done.result, done.busy_seconds, Clock::now()));
-    }
   }
 
   // --- Stateless -------------------------------------------------------------------------------
@@ -354,12 +294,9 @@ struct WorkerServer::Impl {
   std::string endpoint;
   PatchCache cache;
   std::uint64_t instance;
-  Wakeup wakeup;
   std::map<std::uint64_t, Session> sessions;
   std::map<std::uint64_t, Clock::time_point> stateless_runs;  // last WorkPackage of each run
-
-  std::mutex outbox_mutex;
-  std::vector<Done> outbox;
+  Inbox inbox;
 
   std::mutex last_maps_mutex;
   std::map<std::pair<std::uint64_t, std::uint32_t>, LastMap> last_maps;  // (run, slot)

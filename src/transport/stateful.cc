@@ -1,0 +1,579 @@
+#include "transport/stateful.h"
+
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <numeric>
+
+namespace dgmap::transport {
+namespace {
+
+constexpr int kNobody = -2;
+
+double Seconds(Time::duration duration) { return std::chrono::duration<double>(duration).count(); }
+
+// The (member, epoch) a message from a member names itself by: its fields of those names.
+std::optional<std::pair<std::uint32_t, std::uint32_t>> SenderOf(const wire::Envelope& envelope) {
+  if (envelope.body_case() == wire::Envelope::BODY_NOT_SET) return std::nullopt;
+  const auto* field = wire::Envelope::descriptor()->FindFieldByNumber(envelope.body_case());
+  const google::protobuf::Message& body = envelope.GetReflection()->GetMessage(envelope, field);
+  const auto* member = body.GetDescriptor()->FindFieldByName("member");
+  const auto* epoch = body.GetDescriptor()->FindFieldByName("epoch");
+  if (member == nullptr || epoch == nullptr) return std::nullopt;
+  return std::pair(body.GetReflection()->GetUInt32(body, member),
+                   body.GetReflection()->GetUInt32(body, epoch));
+}
+
+}  // namespace
+
+Coordinator::Coordinator(int members, StatefulPolicy policy, Accounting& accounting,
+                         ParticleStore& store, wire::StartPackage start)
+    : members_(static_cast<std::size_t>(members)),
+      policy_(std::move(policy)),
+      accounting_(&accounting),
+      store_(&store),
+      start_(std::move(start)) {}
+
+void Coordinator::Start(int particle_count, std::uint64_t first_step, Time now) {
+  particle_count_ = particle_count;
+  start_.set_particle_count(static_cast<std::uint32_t>(particle_count));
+  owners_.assign(static_cast<std::size_t>(particle_count), kLocal);
+  announced_.clear();
+  next_step_ = first_step;
+  for (Member& member : members_) member.opened = now;
+  PingAbsent(now);
+}
+
+bool Coordinator::AllLive() const {
+  return std::all_of(members_.begin(), members_.end(),
+                     [](const Member& m) { return m.state == State::kLive; });
+}
+
+void Coordinator::Send(int member, wire::Envelope envelope) {
+  out_.control.push_back({member, std::move(envelope)});
+}
+
+// --- members -------------------------------------------------------------------------------------
+
+void Coordinator::PingAbsent(Time now) {
+  for (std::size_t m = 0; m < members_.size(); ++m) {
+    Member& member = members_[m];
+    if (member.state == State::kLive || member.state == State::kJoining ||
+        now - member.last_ping < policy_.ping_interval)
+      continue;
+    // Lazy Pirate: now and then a fresh socket (it connects at once, and drops stale messages);
+    // not on every ping, so that a slow answer is not thrown away with its socket.
+    if (now - member.opened >
+        std::max<Time::duration>(std::chrono::seconds(1), 4 * policy_.ping_interval)) {
+      out_.reopen.push_back(static_cast<int>(m));
+      member.opened = now;
+    }
+    member.last_ping = now;
+    wire::Envelope ping;
+    ping.mutable_ping()->set_nonce(static_cast<std::uint64_t>(m));
+    Send(static_cast<int>(m), std::move(ping));
+  }
+}
+
+// A member that answers pings gets a StartPackage (a new session, and a new epoch: whatever the
+// old session still sends is stale); its Pong from inside the session makes it live.
+void Coordinator::Join(int m, Time now) {
+  Member& member = members_[static_cast<std::size_t>(m)];
+  ++member.epoch;
+  member.answering = false;
+  member.state = State::kJoining;
+  member.join_deadline = now + policy_.timeout;
+  store_->Joined(m);
+  wire::Envelope envelope;
+  wire::StartPackage& start = *envelope.mutable_start_package() = start_;
+  start.set_member(static_cast<std::uint32_t>(m));
+  start.set_epoch(member.epoch);
+  start.set_next_step(next_step_);
+  Send(m, std::move(envelope));
+}
+
+void Coordinator::OnSendFailed(int m) {
+  Member& member = members_[static_cast<std::size_t>(m)];
+  if (member.state == State::kJoining) member.state = State::kAbsent;
+}
+
+void Coordinator::OnPong(int m, const wire::Pong& pong, Time now) {
+  Member& member = members_[static_cast<std::size_t>(m)];
+  if (member.state == State::kLive && pong.instance() != member.instance)
+    DeclareDead(m, "restarted");
+  if (member.state == State::kJoining) {
+    if (!pong.in_session() || pong.epoch() != member.epoch) return;  // an older Pong
+    member.state = State::kLive;
+    member.instance = pong.instance();
+    member.last_heard = now;
+    member.rate = 0.0;
+    joined_now_.push_back(m);
+    membership_changed_ = true;
+    accounting_->Count(Counter::kWorkerJoins);
+    spdlog::info("stateful: worker {} joined at step {} (epoch {})", m, next_step_, member.epoch);
+    return MaybeSynchronize(now);
+  }
+  if (member.state == State::kLive) return;
+  member.instance = pong.instance();
+  member.answering = true;
+  if (phase_ == Phase::kIdle) Join(m, now);  // joins wait for a sync point (or Start)
+}
+
+void Coordinator::DeclareDead(int m, const char* why) {
+  Member& member = members_[static_cast<std::size_t>(m)];
+  spdlog::warn(
+      "stateful: worker {} silent or lost ({}): its particles are processed here until it "
+      "answers again",
+      m, why);
+  member.state = State::kDead;
+  member.stage = Stage::kDone;
+  ++member.epoch;
+  for (int& owner : owners_)
+    if (owner == m) owner = kLocal;
+  membership_changed_ = true;
+  accounting_->Count(Counter::kWorkerDeaths);
+  if (phase_ != Phase::kStep) return;
+  for (std::uint32_t slot : member.slots) {  // the container holds the particles (lazily)
+    if (received_[slot] || step_owners_[slot] != m) continue;
+    step_owners_[slot] = kLocal;
+    ++local_count_;
+    out_.local.push_back(slot);
+    accounting_->Count(Counter::kRescuedParticles);
+  }
+}
+
+void Coordinator::OnPushed(const wire::Envelope& envelope, std::size_t bytes, Time now) {
+  const auto sender = SenderOf(envelope);
+  if (!sender || sender->first >= members_.size())
+    throw DecodeError("a " + std::string(KindName(envelope)) + " from no member");
+  const int m = static_cast<int>(sender->first);
+  Member& member = members_[sender->first];
+  accounting_->Received(m, KindName(envelope), bytes);
+  // A member we declared dead (or an older session of it) may still talk: not to us any more.
+  if (member.state != State::kLive || sender->second != member.epoch) {
+    accounting_->Count(Counter::kStaleMessages);
+    return;
+  }
+  member.last_heard = now;
+  if (envelope.has_work_reply()) return OnReply(m, envelope.work_reply(), now);
+  if (envelope.has_recover()) {
+    const std::uint64_t step = envelope.recover().step();
+    if (phase_ == Phase::kStep && step == step_) {
+      accounting_->Count(Counter::kRecoveries);
+      ResendStep(m);
+    } else if (phase_ == Phase::kHandshake && step == next_step_ &&
+               member.stage == Stage::kAwaitResample) {
+      accounting_->Count(Counter::kRecoveries);
+      Send(m, sync_);
+    }
+    return;
+  }
+  if (phase_ == Phase::kHandshake) OnHandshake(m, envelope, now);
+}
+
+// --- a step --------------------------------------------------------------------------------------
+
+void Coordinator::BeginStep(std::uint64_t step, bool match, const wire::LaserScan& scan,
+                            std::span<const filter::ParticleWork> work, Time now) {
+  phase_ = Phase::kStep;
+  step_ = step;
+  step_start_ = now;
+  work_.assign(work.begin(), work.end());
+  const std::size_t n = work.size();
+  results_.assign(n, {});
+  received_.assign(n, 0);
+  outstanding_ = n;
+  step_owners_ = owners_;
+  local_count_ = local_done_ = 0;
+  for (Member& member : members_) {
+    member.slots.clear();
+    member.received = 0;
+    member.busy = 0.0;
+    member.resent = false;
+    member.sensor.Clear();
+  }
+  for (std::uint32_t slot = 0; slot < n; ++slot) {
+    if (owners_[slot] >= 0) members_[static_cast<std::size_t>(owners_[slot])].slots.push_back(slot);
+    if (owners_[slot] == kLocal) out_.local.push_back(slot), ++local_count_;
+  }
+  for (std::size_t m = 0; m < members_.size(); ++m) {
+    Member& member = members_[m];
+    if (member.state != State::kLive) continue;
+    // A member without particles still gets a (scan-less) SensorData: the protocol moves in lock
+    // step, sync(s) → SensorData(s) → sync(s + 1).
+    wire::SensorData& sensor = *member.sensor.mutable_sensor_data();
+    sensor.set_step(step);
+    sensor.set_match(match);
+    if (!member.slots.empty()) *sensor.mutable_scan() = scan;
+    sensor.mutable_slot()->Add(member.slots.begin(), member.slots.end());
+    std::vector<filter::ParticleWork> chosen;
+    for (std::uint32_t slot : member.slots) chosen.push_back(work[slot]);
+    AddWork(chosen, sensor.mutable_pose(), sensor.mutable_noise());
+    out_.broadcast.push_back({static_cast<int>(m), member.sensor, {static_cast<int>(m)}});
+    member.published = member.last_heard = now;
+  }
+}
+
+void Coordinator::OnReply(int m, const wire::WorkReply& reply, Time now) {
+  if (phase_ != Phase::kStep || reply.step() != step_) return;  // a resend of an earlier step
+  Member& member = members_[static_cast<std::size_t>(m)];
+  std::size_t taken = 0;
+  for (int i = 0; i < reply.slot_size(); ++i) {
+    const std::uint32_t slot = reply.slot(i);
+    if (slot >= received_.size() || step_owners_[slot] != m || received_[slot]) continue;
+    const matching::MatchResult result = ResultAt(reply, i, work_[slot].predicted);
+    if (!std::isfinite(result.pose.x) || !std::isfinite(result.pose.y) ||
+        !std::isfinite(result.pose.theta))
+      continue;  // a pose step that gives no pose: the member will be timed out for it
+    results_[slot] = result;
+    received_[slot] = 1;
+    --outstanding_;
+    ++member.received;
+    ++taken;
+    store_->Accepted(m, step_, slot, result.pose);
+  }
+  if (member.received == member.slots.size()) member.completed = now;
+  accounting_->Matched(m, taken, reply.load().busy_seconds());
+  member.busy += reply.load().busy_seconds();
+  if (reply.load().wall_seconds() > 0) accounting_->Load(m, reply.load());
+}
+
+void Coordinator::OnLocalResult(std::uint32_t slot, const matching::MatchResult& result,
+                                double busy, Time now) {
+  results_[slot] = result;
+  received_[slot] = 1;
+  --outstanding_;
+  accounting_->Matched(Accounting::kLocal, 1, busy);
+  if (++local_done_ == local_count_) local_completed_ = now;
+}
+
+void Coordinator::ResendStep(int m) {
+  if (sync_.body_case() != wire::Envelope::BODY_NOT_SET) Send(m, sync_);
+  const Member& member = members_[static_cast<std::size_t>(m)];
+  if (member.sensor.has_sensor_data()) Send(m, member.sensor);
+}
+
+// A silent member gets the step again over the control link (a SUB that joined late, a dropped
+// broadcast); one silent for the timeout is dead, and its particles are matched here.
+void Coordinator::WatchStep(Time now) {
+  for (std::size_t m = 0; m < members_.size(); ++m) {
+    Member& member = members_[m];
+    if (member.state != State::kLive || member.received == member.slots.size()) continue;
+    if (now - member.last_heard > policy_.resend_after && !member.resent) {
+      member.resent = true;
+      accounting_->Count(Counter::kSensorResends);
+      ResendStep(static_cast<int>(m));
+    }
+    if (now - member.last_heard > policy_.timeout) DeclareDead(static_cast<int>(m), "no WorkReply");
+  }
+}
+
+std::vector<matching::MatchResult> Coordinator::EndStep(Time now) {
+  phase_ = Phase::kIdle;
+  const double wait = Seconds(now - step_start_);
+  accounting_->Count(Counter::kStepWaitSeconds, wait);
+  // What the slowest member's matching does not explain: messages on their way, queues, and the
+  // main robot's own hand-offs.
+  double busiest = local_count_ > 0 ? Seconds(local_completed_ - step_start_) : 0.0;
+  for (const Member& member : members_) busiest = std::max(busiest, member.busy);
+  accounting_->Count(Counter::kNetworkWaitSeconds, std::max(0.0, wait - busiest));
+  MeasureRates();
+  return std::move(results_);
+}
+
+// Particles per second of wall time from SensorData to the last reply: what the split must
+// balance (it includes the network and whatever else runs on that computer).
+void Coordinator::MeasureRates() {
+  auto update = [](double& rate, std::size_t particles, Time::duration took) {
+    if (particles < 2 || took <= Time::duration{}) return;
+    const double measured = static_cast<double>(particles) / Seconds(took);
+    rate = rate == 0.0 ? measured : 0.7 * rate + 0.3 * measured;
+  };
+  for (Member& member : members_)
+    if (member.state == State::kLive)
+      update(member.rate, member.slots.size(), member.completed - member.published);
+  update(local_rate_, local_count_, local_completed_ - step_start_);
+}
+
+// --- between steps -------------------------------------------------------------------------------
+
+void Coordinator::BeginSync(std::vector<int> parents, bool force_index, Time now) {
+  if (!force_index) next_step_ = step_ + 1;
+  parents_ = std::move(parents);
+  force_index_ = force_index;
+  phase_ = Phase::kJoining;
+  for (std::size_t m = 0; m < members_.size(); ++m)
+    if (members_[m].answering) Join(static_cast<int>(m), now);
+  Tick(now);
+}
+
+void Coordinator::Tick(Time now) {
+  PingAbsent(now);
+  for (std::size_t m = 0; m < members_.size(); ++m) {
+    Member& member = members_[m];
+    if (member.state != State::kJoining || now < member.join_deadline) continue;
+    spdlog::warn("stateful: worker {} answered a ping but not the StartPackage", m);
+    member.state = State::kAbsent;
+  }
+  if (phase_ == Phase::kStep) WatchStep(now);
+  if (phase_ == Phase::kHandshake) WatchHandshake(now);
+  MaybeSynchronize(now);
+}
+
+// The sync goes on once no member is between its StartPackage and its Pong.
+void Coordinator::MaybeSynchronize(Time now) {
+  if (phase_ == Phase::kJoining &&
+      std::none_of(members_.begin(), members_.end(),
+                   [](const Member& m) { return m.state == State::kJoining; }))
+    Synchronize(now);
+}
+
+Time Coordinator::NextTimer(Time now) const {
+  Time next = now + policy_.ping_interval;
+  for (const Member& member : members_) {
+    if (member.state == State::kJoining) next = std::min(next, member.join_deadline);
+    const bool waiting = (phase_ == Phase::kStep && member.received < member.slots.size()) ||
+                         (phase_ == Phase::kHandshake && member.stage != Stage::kDone);
+    if (member.state == State::kLive && waiting)
+      next = std::min(next,
+                      member.last_heard + (member.resent ? policy_.timeout : policy_.resend_after));
+    if (member.state == State::kAbsent || member.state == State::kDead)
+      next = std::min(next, member.last_ping + policy_.ping_interval);
+  }
+  return std::max(next, now);
+}
+
+void Coordinator::Synchronize(Time now) {
+  const std::size_t n = parents_.size();
+  bool identity = true;
+  for (std::size_t i = 0; i < n; ++i) identity = identity && parents_[i] == static_cast<int>(i);
+  // 1. Who holds what next.
+  std::vector<int> quota = Quotas();
+  const bool automatic = policy_.split.empty();
+  const bool rebalance_due = automatic && ++syncs_since_rebalance_ >= policy_.rebalance_interval;
+  if (!membership_changed_ && !force_index_ && automatic) {
+    if (rebalance_due && BetterSplit(quota)) {
+      accounting_->Count(Counter::kRebalances);
+      syncs_since_rebalance_ = 0;
+    } else {
+      quota = Split();  // keep the split as it is
+    }
+  }
+  const std::vector<int> assigned = Assign(quota);
+  // 2. The container: brought up to date where a particle moves to another member, resampled.
+  std::vector<int> moving;
+  for (std::size_t i = 0; i < n; ++i) {
+    const int parent = parents_[i];
+    if (assigned[i] != owners_[static_cast<std::size_t>(parent)] &&
+        std::find(moving.begin(), moving.end(), parent) == moving.end())
+      moving.push_back(parent);
+  }
+  const bool index = force_index_ || !identity || assigned != announced_;
+  store_->Resample(parents_, moving, index, next_step_);
+  owners_ = assigned;
+  membership_changed_ = false;
+  // 3. GoOn, or the IndexMessage handshake.
+  std::vector<int> live;
+  for (std::size_t m = 0; m < members_.size(); ++m)
+    if (members_[m].state == State::kLive) live.push_back(static_cast<int>(m));
+  sync_.Clear();
+  if (!index) {
+    sync_.mutable_go_on()->set_next_step(next_step_);
+    out_.broadcast.push_back({kAll, sync_, live});
+    phase_ = Phase::kIdle;
+    return;
+  }
+  wire::IndexMessage& message = *sync_.mutable_index_message();
+  message.set_next_step(next_step_);
+  if (!identity) message.mutable_parents()->Add(parents_.begin(), parents_.end());
+  message.mutable_owners()->Add(owners_.begin(), owners_.end());
+  out_.broadcast.push_back({kAll, sync_, live});
+  // Fresh subscribers may not get the broadcast (slow joiner): send it to them directly too.
+  for (int m : joined_now_) Send(m, sync_);
+  joined_now_.clear();
+  for (int m : live) {
+    Member& member = members_[static_cast<std::size_t>(m)];
+    member.stage = Stage::kAwaitResample;
+    member.last_heard = now;
+    member.resent = false;
+  }
+  accounting_->Count(identity ? Counter::kSplitHandshakes : Counter::kResamplingHandshakes);
+  phase_ = Phase::kHandshake;
+  WatchHandshake(now);
+}
+
+// IndexMessage → ResampleMessage (the slots it lacks) → Particles → ParticlesAck, with every live
+// member; MissingPatches in between follow patch_sync.h's rule.
+void Coordinator::OnHandshake(int m, const wire::Envelope& envelope, Time now) {
+  Member& member = members_[static_cast<std::size_t>(m)];
+  if (envelope.has_resample_message()) {
+    const wire::ResampleMessage& resample = envelope.resample_message();
+    if (member.stage != Stage::kAwaitResample || resample.next_step() != next_step_) return;
+    member.transfer_slots.clear();
+    for (std::uint32_t slot : resample.missing())
+      if (slot < owners_.size() && owners_[slot] == m) member.transfer_slots.push_back(slot);
+    if (member.transfer_slots.size() != static_cast<std::size_t>(resample.missing_size()))
+      LogRejected("stateful handshake", "a ResampleMessage asking for others' particles");
+    if (member.transfer_slots.empty()) {
+      member.stage = Stage::kDone;
+    } else {
+      member.missing_rounds = 0;
+      accounting_->Count(Counter::kParticlesTransferred,
+                         static_cast<double>(member.transfer_slots.size()));
+      Transfer(m, {}, now);
+    }
+  } else if (envelope.has_particles_ack()) {
+    if (member.stage == Stage::kAwaitAck && envelope.particles_ack().transfer() == member.transfer)
+      member.stage = Stage::kDone;
+  } else if (envelope.has_missing_patches()) {
+    const wire::MissingPatches& missing = envelope.missing_patches();
+    if (member.stage != Stage::kAwaitAck || missing.request() != member.transfer) return;
+    accounting_->Count(Counter::kMissingPatchRounds);
+    const Retry retry = NextRetry(member.missing_rounds);
+    if (retry == Retry::kGiveUp) {
+      DeclareDead(m, "missing patches after it got every one");
+    } else {
+      Resend resend{{}, retry == Retry::kEverything};
+      for (const PatchKey& key : FromProto(missing.patches())) resend.again.insert(key);
+      if (resend.everything) accounting_->Count(Counter::kFullParticleTransfers);
+      Transfer(m, resend, now);
+    }
+  }
+  WatchHandshake(now);
+}
+
+void Coordinator::Transfer(int m, const Resend& resend, Time now) {
+  Member& member = members_[static_cast<std::size_t>(m)];
+  member.transfer = ++transfers_;
+  std::size_t contents = 0;
+  member.particles.Clear();
+  wire::Particles& particles = *member.particles.mutable_particles();
+  particles.set_next_step(next_step_);
+  particles.set_transfer(member.transfer);
+  particles.mutable_slot()->Add(member.transfer_slots.begin(), member.transfer_slots.end());
+  particles.set_patches(store_->Bundle(m, member.transfer_slots, resend, contents));
+  accounting_->Count(Counter::kPatchesTransferred, static_cast<double>(contents));
+  Send(m, member.particles);
+  member.stage = Stage::kAwaitAck;
+  member.resent = false;
+  member.last_heard = now;
+}
+
+// A member silent in the handshake gets its last message again once, and is dead after the
+// timeout (its particles stay here); the handshake ends when every live member is done.
+void Coordinator::WatchHandshake(Time now) {
+  bool pending = false;
+  for (std::size_t m = 0; m < members_.size(); ++m) {
+    Member& member = members_[m];
+    if (member.state != State::kLive || member.stage == Stage::kDone) continue;
+    if (now - member.last_heard > policy_.resend_after && !member.resent) {
+      member.resent = true;
+      accounting_->Count(Counter::kSyncResends);
+      Send(static_cast<int>(m), member.stage == Stage::kAwaitResample ? sync_ : member.particles);
+    }
+    if (now - member.last_heard > policy_.timeout) {
+      DeclareDead(static_cast<int>(m), "no answer in the resampling handshake");
+      continue;
+    }
+    pending = true;
+  }
+  if (pending) return;
+  announced_ = owners_;
+  phase_ = Phase::kIdle;
+}
+
+// --- the split -----------------------------------------------------------------------------------
+
+std::size_t Coordinator::Column(int owner) const {
+  return owner == kLocal ? members_.size() : static_cast<std::size_t>(owner);
+}
+
+std::vector<int> Coordinator::Split() const {
+  std::vector<int> count(members_.size() + 1, 0);
+  for (int owner : owners_) ++count[Column(owner)];
+  return count;
+}
+
+// How many particles each member should hold (members, then the main robot last): the fixed
+// split for the live members, or in proportion to the measured rates ("auto"; an unmeasured
+// member counts as the mean), by largest remainders so that the counts add up to N exactly.
+std::vector<int> Coordinator::Quotas() const {
+  const std::size_t k = members_.size();
+  std::vector<int> quota(k + 1, 0);
+  int handed_out = 0;
+  if (!policy_.split.empty()) {
+    for (std::size_t m = 0; m < k; ++m)
+      if (members_[m].state == State::kLive) handed_out += quota[m] = policy_.split[m];
+    quota[k] = particle_count_ - handed_out;
+    return quota;
+  }
+  std::vector<double> weight(k + 1, 0.0);
+  double known = 0.0;
+  int known_count = 0;
+  for (const Member& member : members_)
+    if (member.state == State::kLive && member.rate > 0) known += member.rate, ++known_count;
+  if (policy_.local_threads > 0 && local_rate_ > 0) known += local_rate_, ++known_count;
+  const double mean = known_count > 0 ? known / known_count : 1.0;
+  bool any_remote = false;
+  for (std::size_t m = 0; m < k; ++m)
+    if (members_[m].state == State::kLive) {
+      weight[m] = members_[m].rate > 0 ? members_[m].rate : mean;
+      any_remote = true;
+    }
+  if (policy_.local_threads > 0 || !any_remote) weight[k] = local_rate_ > 0 ? local_rate_ : mean;
+  const double total = std::accumulate(weight.begin(), weight.end(), 0.0);
+  std::vector<std::pair<double, std::size_t>> remainders;
+  for (std::size_t m = 0; m <= k; ++m) {
+    const double exact = particle_count_ * weight[m] / total;
+    quota[m] = static_cast<int>(std::floor(exact));
+    handed_out += quota[m];
+    remainders.emplace_back(exact - quota[m], m);
+  }
+  std::sort(remainders.begin(), remainders.end(),
+            [](const auto& a, const auto& b) { return a.first > b.first; });
+  for (std::size_t i = 0; handed_out < particle_count_; ++i, ++handed_out)
+    ++quota[remainders[i % remainders.size()].second];
+  return quota;
+}
+
+// The owners after resampling: a child stays with whoever holds its parent while that member's
+// quota allows (no transfer), the rest fill the remaining quotas.
+std::vector<int> Coordinator::Assign(const std::vector<int>& quota) const {
+  const std::size_t k = members_.size();
+  std::vector<int> count(k + 1, 0);
+  std::vector<int> assigned(parents_.size(), kNobody);
+  for (std::size_t i = 0; i < parents_.size(); ++i) {
+    const int holder = owners_[static_cast<std::size_t>(parents_[i])];
+    if (count[Column(holder)] < quota[Column(holder)]) {
+      assigned[i] = holder;
+      ++count[Column(holder)];
+    }
+  }
+  std::size_t next = 0;
+  for (int& owner : assigned) {
+    if (owner != kNobody) continue;
+    while (count[next] >= quota[next]) ++next;
+    owner = next == k ? kLocal : static_cast<int>(next);
+    ++count[next];
+  }
+  return assigned;
+}
+
+// Worth moving particles? Only if the slowest member would finish at least 10% sooner.
+bool Coordinator::BetterSplit(const std::vector<int>& proposed) const {
+  auto makespan = [&](const std::vector<int>& counts) {
+    double worst = 0.0;
+    for (std::size_t m = 0; m < counts.size(); ++m) {
+      if (counts[m] == 0) continue;
+      const double rate = m < members_.size() ? members_[m].rate : local_rate_;
+      if (rate <= 0) return std::numeric_limits<double>::infinity();
+      worst = std::max(worst, counts[m] / rate);
+    }
+    return worst;
+  };
+  return makespan(proposed) < 0.9 * makespan(Split());
+}
+
+}  // namespace dgmap::transport
