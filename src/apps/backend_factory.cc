@@ -2,9 +2,8 @@
 
 #include <cstdlib>
 
+#include "transport/distributed_backend.h"
 #include "transport/link.h"
-#include "transport/stateful_backend.h"
-#include "transport/stateless_backend.h"
 #include "transport/threads_backend.h"
 #include "transport/worker_process.h"
 #include "transport/worker_server.h"
@@ -55,12 +54,13 @@ BackendHandle MakeBackend(const config::Parameters& parameters, int spawn_worker
   std::vector<std::string> endpoints = distributed.workers;
   if (endpoints.empty() && spawn_workers == 0 && distributed.local_workers == 0)
     throw config::ParameterError(
-        "mode " + mode + " needs workers: --workers EP1,EP2, --spawn-workers K or --local-workers L");
+        "mode " + mode +
+        " needs workers: --workers EP1,EP2, --spawn-workers K or --local-workers L");
   if (distributed.mode == config::Mode::kStateful && !distributed.split.empty() &&
       distributed.split.size() != endpoints.size() + static_cast<std::size_t>(spawn_workers))
     throw config::ParameterError("--split has " + std::to_string(distributed.split.size()) +
-                                 " counts for " +
-                                 std::to_string(endpoints.size() + spawn_workers) + " workers");
+                                 " counts for " + std::to_string(endpoints.size() + spawn_workers) +
+                                 " workers");
   transport::LogToStandardError(spdlog::level::warn);
   transport::KeepFreedMemory();
   auto spawned = std::make_shared<std::vector<transport::WorkerProcess>>();
@@ -71,24 +71,22 @@ BackendHandle MakeBackend(const config::Parameters& parameters, int spawn_worker
     endpoints.push_back(spawned->back().endpoint());
   }
   handle.resources = spawned;
+  std::unique_ptr<transport::DistributedBackend> backend;
   if (distributed.mode == config::Mode::kStateless) {
     transport::StatelessOptions options;
     options.endpoints = endpoints;
     options.local_threads = distributed.local_workers;
-    auto backend = std::make_unique<transport::StatelessBackend>(options);
-    transport::StatelessBackend* raw = backend.get();
-    handle.accounting = [raw, spawned] { return WithSpawned(raw->AccountingJson(), *spawned); };
-    handle.backend = std::move(backend);
+    backend = transport::MakeBackend(options);
   } else {
     transport::StatefulOptions options;
     options.endpoints = endpoints;
     options.local_threads = distributed.local_workers;
     options.split = distributed.split;
-    auto backend = std::make_unique<transport::StatefulBackend>(options);
-    transport::StatefulBackend* raw = backend.get();
-    handle.accounting = [raw, spawned] { return WithSpawned(raw->AccountingJson(), *spawned); };
-    handle.backend = std::move(backend);
+    backend = transport::MakeBackend(options);
   }
+  const transport::DistributedBackend* raw = backend.get();
+  handle.accounting = [raw, spawned] { return WithSpawned(raw->AccountingJson(), *spawned); };
+  handle.backend = std::move(backend);
   return handle;
 }
 

@@ -8,8 +8,7 @@
 #include <memory>
 
 #include "testing/synthetic_room.h"
-#include "transport/stateful_backend.h"
-#include "transport/stateless_backend.h"
+#include "transport/distributed_backend.h"
 #include "transport/test_support.h"
 #include "transport/threads_backend.h"
 
@@ -55,7 +54,7 @@ BackendKind Stateless(int workers, int local) {
             StatelessOptions options;
             options.endpoints = SharedWorkers::Get(static_cast<std::size_t>(workers));
             options.local_threads = local;
-            return std::make_unique<StatelessBackend>(options);
+            return MakeBackend(options);
           }};
 }
 
@@ -67,7 +66,7 @@ BackendKind Stateful(int workers, int local, std::vector<int> split, std::string
             options.local_threads = local;
             options.split = split;
             options.rebalance_interval = 3;  // move particles often: more handshakes to check
-            return std::make_unique<StatefulBackend>(options);
+            return MakeBackend(options);
           }};
 }
 

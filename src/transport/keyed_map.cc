@@ -75,37 +75,40 @@ std::vector<KeyedMap::Change> KeyedMap::NameChanges(std::uint64_t sequence, std:
   return changes;
 }
 
+std::vector<KeyedMap::Entry>::const_iterator KeyedMap::Locate(int px, int py) const {
+  return std::lower_bound(entries_.begin(), entries_.end(), Position(px, py),
+                          [](const Entry& entry, std::int64_t p) { return entry.position < p; });
+}
+
 void KeyedMap::Adopt(const PatchKey& key, std::shared_ptr<const grid::Patch> patch) {
   grid_.AdoptPatch(key.px, key.py, patch);
-  const std::int64_t position = Position(key.px, key.py);
-  auto it = std::lower_bound(entries_.begin(), entries_.end(), position,
-                             [](const Entry& entry, std::int64_t p) { return entry.position < p; });
-  if (it != entries_.end() && it->position == position) {
+  auto it = entries_.begin() + (Locate(key.px, key.py) - entries_.cbegin());
+  if (it != entries_.end() && it->position == Position(key.px, key.py)) {
     it->key = key;
     it->patch = std::move(patch);
   } else {
-    entries_.insert(it, Entry{position, key, std::move(patch)});
+    entries_.insert(it, Entry{Position(key.px, key.py), key, std::move(patch)});
   }
 }
 
-void KeyedMap::Remove(int px, int py) {
-  const std::int64_t position = Position(px, py);
-  auto it = std::lower_bound(entries_.begin(), entries_.end(), position,
-                             [](const Entry& entry, std::int64_t p) { return entry.position < p; });
-  if (it == entries_.end() || it->position != position) return;
-  grid_.AdoptPatch(px, py, nullptr);
-  entries_.erase(it);
+void KeyedMap::KeepOnly(const std::vector<PatchKey>& table) {
+  auto wanted = table.begin();
+  std::erase_if(entries_, [&](const Entry& entry) {
+    while (wanted != table.end() && Position(wanted->px, wanted->py) < entry.position) ++wanted;
+    if (wanted != table.end() && Position(wanted->px, wanted->py) == entry.position) return false;
+    grid_.AdoptPatch(entry.key.px, entry.key.py, nullptr);
+    return true;
+  });
 }
 
 void KeyedMap::Reserve(const MapBounds& bounds) {
   if (bounds.width <= 0 || bounds.height <= 0) return;
   // Adopting at two opposite corners what is there already (usually no patch) grows the table
   // without allocating patches.
-  const int corners[2][2] = {
-      {bounds.origin_x, bounds.origin_y},
-      {bounds.origin_x + bounds.width - 1, bounds.origin_y + bounds.height - 1}};
-  for (const auto& corner : corners)
-    grid_.AdoptPatch(corner[0], corner[1], grid_.SharedPatch(corner[0], corner[1]));
+  for (const auto& [px, py] :
+       {std::pair(bounds.origin_x, bounds.origin_y),
+        std::pair(bounds.origin_x + bounds.width - 1, bounds.origin_y + bounds.height - 1)})
+    grid_.AdoptPatch(px, py, grid_.SharedPatch(px, py));
 }
 
 std::vector<PatchKey> KeyedMap::Table() const {
@@ -116,17 +119,13 @@ std::vector<PatchKey> KeyedMap::Table() const {
 }
 
 const std::shared_ptr<const grid::Patch>* KeyedMap::Find(int px, int py) const {
-  const std::int64_t position = Position(px, py);
-  auto it = std::lower_bound(entries_.begin(), entries_.end(), position,
-                             [](const Entry& entry, std::int64_t p) { return entry.position < p; });
-  return it != entries_.end() && it->position == position ? &it->patch : nullptr;
+  auto it = Locate(px, py);
+  return it != entries_.end() && it->position == Position(px, py) ? &it->patch : nullptr;
 }
 
 const PatchKey* KeyedMap::KeyAt(int px, int py) const {
-  const std::int64_t position = Position(px, py);
-  auto it = std::lower_bound(entries_.begin(), entries_.end(), position,
-                             [](const Entry& entry, std::int64_t p) { return entry.position < p; });
-  return it != entries_.end() && it->position == position ? &it->key : nullptr;
+  auto it = Locate(px, py);
+  return it != entries_.end() && it->position == Position(px, py) ? &it->key : nullptr;
 }
 
 MapBounds BoundsOf(const grid::OccupancyGrid& grid) {

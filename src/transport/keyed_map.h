@@ -38,27 +38,17 @@ class KeyedMap {
   // returns the changes in table order. A named patch is also referenced here, so the grid
   // copies it before writing (copy-on-write): a changed patch always has a new address.
   std::vector<Change> NameChanges(std::uint64_t sequence, std::uint32_t slot);
-
   // Puts a patch with its name into the map (replacing what was at its position).
   void Adopt(const PatchKey& key, std::shared_ptr<const grid::Patch> patch);
-
-  // Takes the patch at (px, py) out of the map (used when a cached map is turned into another).
-  void Remove(int px, int py);
-
-  // Grows the patch table to cover `bounds` now (the sender's table grew; one reallocation here
-  // instead of several while adopting).
+  // Takes out the patches at positions `table` (in table order) does not name.
+  void KeepOnly(const std::vector<PatchKey>& table);
+  // Grows the patch table to cover `bounds` now (one reallocation instead of several).
   void Reserve(const MapBounds& bounds);
 
-  // Every named patch, in table order.
-  std::vector<PatchKey> Table() const;
+  std::vector<PatchKey> Table() const;  // every named patch, in table order
   std::size_t patch_count() const { return entries_.size(); }
   const std::shared_ptr<const grid::Patch>* Find(int px, int py) const;
   const PatchKey* KeyAt(int px, int py) const;
-
-  template <typename Visit>
-  void ForEachPatch(Visit&& visit) const {
-    for (const Entry& entry : entries_) visit(entry.key, entry.patch);
-  }
 
  private:
   struct Entry {
@@ -70,6 +60,7 @@ class KeyedMap {
     return (static_cast<std::int64_t>(py) << 32) +
            (static_cast<std::int64_t>(px) + (std::int64_t{1} << 31));
   }
+  std::vector<Entry>::const_iterator Locate(int px, int py) const;
 
   grid::OccupancyGrid grid_;
   std::vector<Entry> entries_;  // sorted by position

@@ -50,8 +50,7 @@ TEST(KeyedMap, RebuiltFromItsTableIsTheSameMap) {
   Register(original, {0, 0, 0}, 0, 1);
   Register(original, {1, 0.5, 0.3}, 1, 1);
   PatchCache cache(std::size_t{64} << 20);
-  original.ForEachPatch(
-      [&](const PatchKey& key, const auto& patch) { cache.Insert(9, key, patch); });
+  for (const PatchKey& key : original.Table()) cache.Insert(9, key, *original.Find(key.px, key.py));
   KeyedMap rebuilt;
   for (const PatchKey& key : original.Table()) rebuilt.Adopt(key, cache.Find(9, key));
   EXPECT_TRUE(test::SameGrid(original.grid(), rebuilt.grid()));

@@ -154,9 +154,8 @@ wire::WorkerLoad ProcessLoad(double busy_seconds) {
   getrusage(RUSAGE_SELF, &usage);
   wire::WorkerLoad load;
   load.set_busy_seconds(busy_seconds);
-  load.set_cpu_seconds(
-      static_cast<double>(usage.ru_utime.tv_sec + usage.ru_stime.tv_sec) +
-      1e-6 * static_cast<double>(usage.ru_utime.tv_usec + usage.ru_stime.tv_usec));
+  load.set_cpu_seconds(static_cast<double>(usage.ru_utime.tv_sec + usage.ru_stime.tv_sec) +
+                       1e-6 * static_cast<double>(usage.ru_utime.tv_usec + usage.ru_stime.tv_usec));
   load.set_wall_seconds(
       std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
   return load;

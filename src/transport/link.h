@@ -35,8 +35,8 @@ inline constexpr std::string_view kAllTopic = "all";
 class Link {
  public:
   // run (not 0): envelopes sent get it, and a message of another run is rejected.
-  Link(zmq::context_t& context, zmq::socket_type type, std::string name,
-       const DecodeLimits& limits, std::uint64_t run = 0);
+  Link(zmq::context_t& context, zmq::socket_type type, std::string name, const DecodeLimits& limits,
+       std::uint64_t run = 0);
 
   void Bind(const std::string& endpoint) { socket_.bind(endpoint); }
   // immediate: sends fail while no connection is up, instead of waiting in a queue.
@@ -55,7 +55,8 @@ class Link {
   // Hands each message there is now (256 at most) to handle(frame), each in its own error
   // boundary; a malformed, oversized or foreign one is logged, and reported to rejected().
   template <typename Handle, typename Rejected = void (*)()>
-  void Drain(Handle&& handle, Rejected&& rejected = [] {});
+  void Drain(
+      Handle&& handle, Rejected&& rejected = [] {});
 
   zmq::pollitem_t PollItem() { return {socket_.handle(), 0, ZMQ_POLLIN, 0}; }
   const std::string& name() const { return name_; }

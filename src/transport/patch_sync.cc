@@ -1,7 +1,5 @@
 #include "transport/patch_sync.h"
 
-#include <unordered_set>
-
 namespace dgmap::transport {
 
 void PatchLedger::Made(int peer, std::uint64_t step, std::uint32_t slot) {
@@ -105,19 +103,8 @@ KeyedMap AssembleMap(const grid::GridOptions& options, const std::vector<PatchKe
     }
     map.Adopt(key, std::move(patch));
   }
-  if (started && missing.empty() && map.patch_count() > table.size()) {
-    // Positions the start map has and the table does not.
-    auto position = [](const PatchKey& key) {
-      return (static_cast<std::int64_t>(key.py) << 32) ^ static_cast<std::uint32_t>(key.px);
-    };
-    std::unordered_set<std::int64_t> wanted;
-    for (const PatchKey& key : table) wanted.insert(position(key));
-    std::vector<std::pair<int, int>> extra;
-    map.ForEachPatch([&](const PatchKey& key, const auto&) {
-      if (!wanted.contains(position(key))) extra.emplace_back(key.px, key.py);
-    });
-    for (const auto& [px, py] : extra) map.Remove(px, py);
-  }
+  // Positions the start map has and the table does not name.
+  if (started && missing.empty() && map.patch_count() > table.size()) map.KeepOnly(table);
   return map;
 }
 

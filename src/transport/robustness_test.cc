@@ -15,8 +15,7 @@
 #include "io/log_reader.h"
 #include "testing/paths.h"
 #include "testing/synthetic_room.h"
-#include "transport/stateful_backend.h"
-#include "transport/stateless_backend.h"
+#include "transport/distributed_backend.h"
 #include "transport/test_support.h"
 
 namespace dgmap::transport {
@@ -114,20 +113,18 @@ TEST_P(IntelIdentity, SameAsClassical) {
   ASSERT_GT(expected.processed, 100u);
   // The default timeouts: a test machine busy with other tests must not make a worker look dead
   // (that would still give the same result, but not exercise what this test is about).
-  std::unique_ptr<filter::MatchingBackend> backend;
+  std::unique_ptr<DistributedBackend> backend;
   if (c.stateful) {
     StatefulOptions options;
     options.endpoints = Endpoints(c.workers);
-    backend = std::make_unique<StatefulBackend>(options);
+    backend = MakeBackend(options);
   } else {
     StatelessOptions options;
     options.endpoints = Endpoints(c.workers);
-    backend = std::make_unique<StatelessBackend>(options);
+    backend = MakeBackend(options);
   }
   test::ExpectSameRun(expected, test::Run(*backend, IntelPrefix(), IntelOptions()));
-  const nlohmann::json accounting = c.stateful
-                                        ? static_cast<StatefulBackend&>(*backend).AccountingJson()
-                                        : static_cast<StatelessBackend&>(*backend).AccountingJson();
+  const nlohmann::json accounting = backend->AccountingJson();
   // Every worker took part.
   ASSERT_EQ(accounting["workers"].size(), static_cast<std::size_t>(c.workers));
   for (const auto& worker : accounting["workers"])
@@ -156,67 +153,65 @@ const test::RunRecord& ShortClassical() {
   return record;
 }
 
-template <typename Backend, typename Options>
+template <typename Options>
 void KillOneWorkerMidRun(Options options_for_endpoints(std::vector<std::string>),
                          const char* counter) {
   std::vector<WorkerProcess> workers = test::SpawnWorkers(2);
-  Backend backend(options_for_endpoints(test::Endpoints(workers)));
+  auto backend = MakeBackend(options_for_endpoints(test::Endpoints(workers)));
   const test::RunRecord actual =
-      test::Run(backend, Shorter(kShortRun), IntelOptions(), [&](std::size_t frame) {
+      test::Run(*backend, Shorter(kShortRun), IntelOptions(), [&](std::size_t frame) {
         if (frame == kShortRun / 2) workers[0].Kill();  // SIGKILL: no goodbye, no flushed sockets
       });
   test::ExpectSameRun(ShortClassical(), actual);
-  const nlohmann::json accounting = backend.AccountingJson();
+  const nlohmann::json accounting = backend->AccountingJson();
   EXPECT_GE(Counter(accounting, counter), 1.0) << accounting.dump(1);
   EXPECT_GT(accounting["workers"][1]["particles_matched"].get<int>(), 0);
 }
 
 TEST(WorkerFailure, StatelessSurvivesSigkill) {
-  KillOneWorkerMidRun<StatelessBackend, StatelessOptions>(FastStateless, "worker_failures");
+  KillOneWorkerMidRun<StatelessOptions>(FastStateless, "worker_failures");
 }
 
 TEST(WorkerFailure, StatefulSurvivesSigkill) {
   // Its particles are matched here from the Particle Container (brought up to date lazily).
-  KillOneWorkerMidRun<StatefulBackend, StatefulOptions>(FastStateful, "worker_deaths");
+  KillOneWorkerMidRun<StatefulOptions>(FastStateful, "worker_deaths");
 }
 
-template <typename Backend, typename Options>
+template <typename Options>
 void WorkerJoinsMidRun(Options options_for_endpoints(std::vector<std::string>)) {
   std::vector<WorkerProcess> workers = test::SpawnWorkers(1);
   const std::string late_port = std::to_string(test::FreePort());
   Options options = options_for_endpoints({workers[0].endpoint(), "tcp://127.0.0.1:" + late_port});
   options.join_wait = std::chrono::milliseconds(100);  // do not wait for the one that is not there
-  Backend backend(options);
+  auto backend = MakeBackend(options);
   const test::RunRecord actual =
-      test::Run(backend, Shorter(kShortRun), IntelOptions(), [&](std::size_t frame) {
+      test::Run(*backend, Shorter(kShortRun), IntelOptions(), [&](std::size_t frame) {
         if (frame == kShortRun / 3) workers.push_back(test::SpawnWorker({"--quiet"}, late_port));
       });
   test::ExpectSameRun(ShortClassical(), actual);
-  const nlohmann::json accounting = backend.AccountingJson();
+  const nlohmann::json accounting = backend->AccountingJson();
   EXPECT_GE(Counter(accounting, "worker_joins"), 2.0) << accounting.dump(1);
   EXPECT_GT(accounting["workers"][1]["particles_matched"].get<int>(), 0)
       << "the late worker took no work";
 }
 
 TEST(WorkerJoin, StatelessWorkerStartedMidRun) {
-  WorkerJoinsMidRun<StatelessBackend, StatelessOptions>(FastStateless);
+  WorkerJoinsMidRun<StatelessOptions>(FastStateless);
 }
 
-TEST(WorkerJoin, StatefulWorkerStartedMidRun) {
-  WorkerJoinsMidRun<StatefulBackend, StatefulOptions>(FastStateful);
-}
+TEST(WorkerJoin, StatefulWorkerStartedMidRun) { WorkerJoinsMidRun<StatefulOptions>(FastStateful); }
 
 TEST(WorkerJoin, StatefulWorkerRestartedMidRunIsResynchronised) {
   std::vector<WorkerProcess> workers = test::SpawnWorkers(2);
   const std::string port = workers[1].endpoint().substr(workers[1].endpoint().rfind(':') + 1);
-  StatefulBackend backend(FastStateful(test::Endpoints(workers)));
+  auto backend = MakeBackend(FastStateful(test::Endpoints(workers)));
   const test::RunRecord actual =
-      test::Run(backend, Shorter(kShortRun), IntelOptions(), [&](std::size_t frame) {
+      test::Run(*backend, Shorter(kShortRun), IntelOptions(), [&](std::size_t frame) {
         if (frame == kShortRun / 4) workers[1].Kill();
         if (frame == kShortRun / 3) workers[1] = test::SpawnWorker({"--quiet"}, port);
       });
   test::ExpectSameRun(ShortClassical(), actual);
-  const nlohmann::json accounting = backend.AccountingJson();
+  const nlohmann::json accounting = backend->AccountingJson();
   EXPECT_GE(Counter(accounting, "worker_deaths"), 1.0);
   EXPECT_GE(Counter(accounting, "worker_joins"), 3.0) << accounting.dump(1);
   EXPECT_GT(Counter(accounting, "particles_transferred"), 0.0);
@@ -235,12 +230,12 @@ TEST(SharedWorker, TwoMainRobotsShareOneStatelessWorker) {
   const test::RunRecord expected_second = test::Run(reference_second, frames, second);
   test::RunRecord actual_first, actual_second;
   std::thread other([&] {
-    StatelessBackend backend(FastStateless(test::Endpoints(workers)));
-    actual_second = test::Run(backend, frames, second);
+    auto backend = MakeBackend(FastStateless(test::Endpoints(workers)));
+    actual_second = test::Run(*backend, frames, second);
   });
   {
-    StatelessBackend backend(FastStateless(test::Endpoints(workers)));
-    actual_first = test::Run(backend, frames, first);
+    auto backend = MakeBackend(FastStateless(test::Endpoints(workers)));
+    actual_first = test::Run(*backend, frames, first);
   }
   other.join();
   test::ExpectSameRun(expected_first, actual_first);
@@ -346,8 +341,8 @@ TEST(Garbage, WorkerRejectsGarbageAndTruncatedFramesAndKeepsServing) {
   filter::SlamOptions options;
   options.filter.particles = 6;
   filter::InProcessBackend reference;
-  StatelessBackend backend(FastStateless({endpoint}));
-  test::ExpectSameRun(test::Run(reference, frames, options), test::Run(backend, frames, options));
+  auto backend = MakeBackend(FastStateless({endpoint}));
+  test::ExpectSameRun(test::Run(reference, frames, options), test::Run(*backend, frames, options));
   EXPECT_TRUE(workers[0].Alive());
 }
 
@@ -359,9 +354,9 @@ TEST(StatefulWorker, TransfersCompleteWithAnEmptyPatchCache) {
   for (int i = 0; i < 2; ++i) workers.push_back(test::SpawnWorker({"--quiet", "--cache-mb", "0"}));
   StatefulOptions options = FastStateful(test::Endpoints(workers));
   options.split = {11, 19};  // uneven, so that resampling moves particles between the workers
-  StatefulBackend backend(options);
-  test::ExpectSameRun(IntelClassical(), test::Run(backend, IntelPrefix(), IntelOptions()));
-  const nlohmann::json accounting = backend.AccountingJson();
+  auto backend = MakeBackend(options);
+  test::ExpectSameRun(IntelClassical(), test::Run(*backend, IntelPrefix(), IntelOptions()));
+  const nlohmann::json accounting = backend->AccountingJson();
   EXPECT_GT(Counter(accounting, "particles_transferred"), 0.0) << accounting.dump(1);
   EXPECT_GT(Counter(accounting, "missing_patch_rounds"), 0.0) << accounting.dump(1);
   EXPECT_EQ(Counter(accounting, "worker_deaths"), 0.0) << accounting.dump(1);
@@ -432,8 +427,9 @@ TEST(Garbage, StatelessMainRejectsGarbageReplies) {
   stateless.request_timeout = std::chrono::milliseconds(200);
   const std::uint64_t rejected_before = RejectedFrames();
   {
-    StatelessBackend backend(stateless);
-    test::ExpectSameRun(test::Run(reference, frames, options), test::Run(backend, frames, options));
+    auto backend = MakeBackend(stateless);
+    test::ExpectSameRun(test::Run(reference, frames, options),
+                        test::Run(*backend, frames, options));
   }
   stop = true;
   lying.join();
@@ -442,26 +438,27 @@ TEST(Garbage, StatelessMainRejectsGarbageReplies) {
 
 TEST(Garbage, StatefulMainRejectsGarbageOnItsSockets) {
   std::vector<WorkerProcess> workers = test::SpawnWorkers(2);
-  StatefulBackend backend(FastStateful(test::Endpoints(workers)));
+  auto backend = MakeBackend(FastStateful(test::Endpoints(workers)));
   zmq::context_t context;
   zmq::socket_t pusher = test::Socket(context, zmq::socket_type::push);
   const std::uint64_t rejected_before = RejectedFrames();
   const auto frames = Shorter(500);
   filter::InProcessBackend reference;
   const test::RunRecord expected = test::Run(reference, frames, IntelOptions());
-  const test::RunRecord actual = test::Run(backend, frames, IntelOptions(), [&](std::size_t frame) {
-    if (frame == 1) pusher.connect(backend.ReplyEndpoint());
-    if (frame % 50 != 25) return;
-    for (const std::string& garbage : GarbageFrames(backend.run_id()))
-      test::SendBytes(pusher, garbage);
-    // Well-formed, but from another run, or claiming to be a member that does not exist.
-    wire::Envelope forged;
-    AddResult(*forged.mutable_work_reply(), 0, {});
-    test::SendBytes(pusher, test::Encoded(forged, backend.run_id() + 1));
-    forged.mutable_work_reply()->set_member(99);
-    test::SendBytes(pusher, test::Encoded(forged, backend.run_id()));
-    SendRawTcp(PortOf(backend.ReplyEndpoint()), std::string(5000, '\x01'));
-  });
+  const test::RunRecord actual =
+      test::Run(*backend, frames, IntelOptions(), [&](std::size_t frame) {
+        if (frame == 1) pusher.connect(backend->ReplyEndpoint());
+        if (frame % 50 != 25) return;
+        for (const std::string& garbage : GarbageFrames(backend->run_id()))
+          test::SendBytes(pusher, garbage);
+        // Well-formed, but from another run, or claiming to be a member that does not exist.
+        wire::Envelope forged;
+        AddResult(*forged.mutable_work_reply(), 0, {});
+        test::SendBytes(pusher, test::Encoded(forged, backend->run_id() + 1));
+        forged.mutable_work_reply()->set_member(99);
+        test::SendBytes(pusher, test::Encoded(forged, backend->run_id()));
+        SendRawTcp(PortOf(backend->ReplyEndpoint()), std::string(5000, '\x01'));
+      });
   test::ExpectSameRun(expected, actual);
   EXPECT_GT(RejectedFrames(), rejected_before + 20);
   for (WorkerProcess& worker : workers) EXPECT_TRUE(worker.Alive());

@@ -1,13 +1,8 @@
 #pragma once
 // The Stateful architecture's main-robot side (paper, Section III-B.2) as a state machine without
 // sockets or clocks: the members (workers) and their sessions, the split of the particles, each
-// step's SensorData and replies, and the resampling handshake. StatefulBackend is the thin loop
-// that drives it and keeps the Particle Container; docs/PROTOCOL.md has the tables.
-//
-//   member:    absent ─Pong→ joining ─Pong(in session)→ live ─silent/restarted→ dead ─Pong→ …
-//   each step: SensorData(s) to each live member → WorkReplies (a silent member's particles are
-//              matched here) → sync: GoOn, or IndexMessage → ResampleMessage → Particles ↔
-//              MissingPatches … → ParticlesAck with every live member.
+// step's SensorData and replies, and the resampling handshake. StatefulBackend is the loop that
+// drives it and keeps the Particle Container; docs/PROTOCOL.md has the tables.
 
 #include <chrono>
 #include <cstdint>
@@ -35,16 +30,15 @@ struct StatefulPolicy {
 class ParticleStore {
  public:
   virtual ~ParticleStore() = default;
-  // A member's reply for `slot` at `step` was taken: the container registers it lazily.
+  // A member's reply for `slot` at `step` was taken (the container registers it lazily).
   virtual void Accepted(int member, std::uint64_t step, std::uint32_t slot,
                         const geometry::Pose2& pose) = 0;
-  // A member (re)joined: a new peer that holds nothing.
-  virtual void Joined(int member) = 0;
-  // Slot i takes slot parents[i]'s particle; the particles of `moving` go to another member, so
-  // they are brought up to date first. `indexed`: an IndexMessage follows step `step`.
+  virtual void Joined(int member) = 0;  // a new peer: it holds nothing
+  // Slot i takes slot parents[i]'s particle; the `moving` particles go to another member, so
+  // they are brought up to date first. `indexed`: an IndexMessage follows step `step` - 1.
   virtual void Resample(std::span<const int> parents, std::span<const int> moving, bool indexed,
                         std::uint64_t step) = 0;
-  // The compressed bundle of the maps of `slots` for `member`, and the patch contents it carries.
+  // The compressed bundle of the maps of `slots` for `member`, and how many contents it carries.
   virtual std::string Bundle(int member, const std::vector<std::uint32_t>& slots,
                              const Resend& resend, std::size_t& contents) = 0;
 };
@@ -52,20 +46,15 @@ class ParticleStore {
 class Coordinator {
  public:
   static constexpr int kLocal = -1;  // the main robot, as an owner
-  static constexpr int kAll = -1;    // a broadcast to every member
+  static constexpr int kAll = -1;    // a broadcast's topic: every member's
 
   struct Output {
-    struct Control {
-      int member;
+    struct Message {
+      int member;  // control: the recipient; broadcast: the topic (a member's, or kAll)
       wire::Envelope envelope;
+      std::vector<int> charged = {};  // broadcast: the members that get a copy
     };
-    struct Broadcast {
-      int member;  // the topic: this member's, or everybody's (kAll)
-      wire::Envelope envelope;
-      std::vector<int> charged;  // the members that get a copy
-    };
-    std::vector<Control> control;
-    std::vector<Broadcast> broadcast;
+    std::vector<Message> control, broadcast;
     std::vector<std::uint32_t> local;  // slots of this step to match here
     std::vector<int> reopen;           // members whose control link to renew
   };
@@ -85,9 +74,9 @@ class Coordinator {
   void BeginSync(std::vector<int> parents, bool force_index, Time now);
   bool SyncDone() const { return phase_ == Phase::kIdle; }
 
-  // From the PULL link (any member: the body names it), or a member's control link.
+  // From the PULL link (the body names its member), and a member's control link.
   void OnPushed(const wire::Envelope& envelope, std::size_t bytes, Time now);
-  void OnPong(int member, const wire::Pong& pong, Time now);  // on its control link
+  void OnPong(int member, const wire::Pong& pong, Time now);
   void OnSendFailed(int member);  // a control message could not go (no connection)
   void OnLocalResult(std::uint32_t slot, const matching::MatchResult& result, double busy,
                      Time now);
@@ -97,7 +86,7 @@ class Coordinator {
 
   std::vector<int> Split() const;  // particles per member, then the main robot's
   int owner(std::uint32_t slot) const { return owners_[slot]; }
-  bool live(int member) const { return members_[member].state == State::kLive; }
+  bool live(int member) const { return members_[Index(member)].state == State::kLive; }
 
  private:
   enum class Phase { kIdle, kStep, kJoining, kHandshake };
@@ -108,40 +97,38 @@ class Coordinator {
     std::uint32_t epoch = 0;
     std::uint64_t instance = 0;
     bool answering = false;
-    Time last_heard{}, last_ping{}, opened{}, join_deadline{};
-    double rate = 0.0;  // particles per second, 0: not measured yet
-    // The step.
-    std::vector<std::uint32_t> slots;
+    Time last_heard{}, last_ping{}, opened{}, join_deadline{}, published{}, completed{};
+    double rate = 0.0;                 // particles per second, 0: not measured yet
+    std::vector<std::uint32_t> slots;  // of the step
     std::size_t received = 0;
     double busy = 0.0;
     bool resent = false;
-    Time published{}, completed{};
     wire::Envelope sensor;
-    // The handshake.
-    Stage stage = Stage::kDone;
+    Stage stage = Stage::kDone;  // of the handshake
     std::vector<std::uint32_t> transfer_slots;
     std::uint64_t transfer = 0;
     wire::Envelope particles;
     int missing_rounds = 0;
   };
+  static std::size_t Index(int member) { return static_cast<std::size_t>(member); }
 
-  void Join(int member, Time now);
-  void OnReply(int member, const wire::WorkReply& reply, Time now);
-  void OnHandshake(int member, const wire::Envelope& envelope, Time now);
-  void Transfer(int member, const Resend& resend, Time now);
-  void DeclareDead(int member, const char* why);
+  void Send(int m, wire::Envelope envelope) { out_.control.push_back({m, std::move(envelope)}); }
+  void PingAbsent(Time now);
+  void Join(int m, Time now);
+  void DeclareDead(int m, const char* why);
+  void OnReply(int m, const wire::WorkReply& reply, Time now);
+  void OnHandshake(int m, const wire::Envelope& envelope, Time now);
+  void Transfer(int m, const Resend& resend, Time now);
+  bool Waiting(const Member& member) const;
+  void SendAgain(int m);
+  void Watch(Time now);
   void MaybeSynchronize(Time now);
   void Synchronize(Time now);
-  void WatchStep(Time now);
-  void WatchHandshake(Time now);
-  void PingAbsent(Time now);
-  void ResendStep(int member);
   void MeasureRates();
   std::vector<int> Quotas() const;
   std::vector<int> Assign(const std::vector<int>& quota) const;
   bool BetterSplit(const std::vector<int>& proposed) const;
-  std::size_t Column(int owner) const;
-  void Send(int member, wire::Envelope envelope);
+  std::size_t Column(int owner) const { return owner == kLocal ? members_.size() : Index(owner); }
 
   std::vector<Member> members_;
   StatefulPolicy policy_;
@@ -160,19 +147,16 @@ class Coordinator {
   double local_rate_ = 0.0;
   std::uint64_t transfers_ = 0;
   std::vector<int> joined_now_;
-  // The sync.
-  std::vector<int> parents_;
+  std::vector<int> parents_;  // of the sync
   bool force_index_ = false;
   wire::Envelope sync_;  // the sync message of the current step, for resends
-  // The step.
   std::uint64_t step_ = 0;
   Time step_start_{}, local_completed_{};
   std::vector<filter::ParticleWork> work_;
   std::vector<int> step_owners_;
   std::vector<char> received_;
   std::vector<matching::MatchResult> results_;
-  std::size_t outstanding_ = 0;
-  std::size_t local_count_ = 0, local_done_ = 0;
+  std::size_t outstanding_ = 0, local_count_ = 0, local_done_ = 0;
 };
 
 }  // namespace dgmap::transport

@@ -1,4 +1,4 @@
-#include "transport/stateful_backend.h"
+#include "transport/distributed_backend.h"
 
 #include <mutex>
 #include <numeric>
@@ -35,15 +35,14 @@ struct ContainerSlot {
   std::vector<Registration> pending;
 };
 
-}  // namespace
-
-struct StatefulBackend::Impl final : ParticleStore {
-  explicit Impl(StatefulOptions stateful_options)
+class StatefulBackend final : public DistributedBackend, private ParticleStore {
+ public:
+  explicit StatefulBackend(StatefulOptions stateful_options)
       : options(std::move(stateful_options)),
-        run_id(FreshIdentifier()),
+        run_id_(FreshIdentifier()),
         accounting("stateful", options.endpoints),
-        pub(context, zmq::socket_type::pub, "stateful broadcast", options.limits, run_id),
-        pull(context, zmq::socket_type::pull, "stateful recipient", options.limits, run_id),
+        pub(context, zmq::socket_type::pub, "stateful broadcast", options.limits, run_id_),
+        pull(context, zmq::socket_type::pull, "stateful recipient", options.limits, run_id_),
         peers(options.endpoints.size(), PatchLedger::kNobody),
         pool(std::max(0, options.local_threads)) {
     if (!options.split.empty() && options.split.size() != options.endpoints.size())
@@ -55,12 +54,12 @@ struct StatefulBackend::Impl final : ParticleStore {
     pub.Charge(&accounting, Accounting::kLocal);
     for (std::size_t m = 0; m < options.endpoints.size(); ++m) {
       controls.emplace_back(context, zmq::socket_type::dealer,
-                            "stateful control " + options.endpoints[m], options.limits, run_id);
+                            "stateful control " + options.endpoints[m], options.limits, run_id_);
       controls.back().Charge(&accounting, static_cast<int>(m));
     }
   }
 
-  ~Impl() override {
+  ~StatefulBackend() override {
     for (std::size_t m = 0; coordinator && m < controls.size(); ++m) {
       wire::Envelope goodbye;
       goodbye.mutable_end_session();
@@ -69,7 +68,7 @@ struct StatefulBackend::Impl final : ParticleStore {
   }
 
   void Start(int particle_count, const matching::MatcherOptions& matcher_options,
-             const grid::GridOptions& grid) {
+             const grid::GridOptions& grid) override {
     if (std::accumulate(options.split.begin(), options.split.end(), 0) > particle_count)
       throw std::invalid_argument("the split hands out more than " +
                                   std::to_string(particle_count) + " particles");
@@ -83,7 +82,8 @@ struct StatefulBackend::Impl final : ParticleStore {
     start.set_reply_port(EndpointPort(pull.LastEndpoint()));
     const StatefulPolicy policy{options.resend_after,       options.timeout, options.ping_interval,
                                 options.rebalance_interval, options.split,   options.local_threads};
-    coordinator.emplace(static_cast<int>(controls.size()), policy, accounting, *this, start);
+    coordinator.emplace(static_cast<int>(controls.size()), policy, accounting,
+                        static_cast<ParticleStore&>(*this), start);
     for (std::size_t m = 0; m < controls.size(); ++m)
       controls[m].Connect(options.endpoints[m], /*immediate=*/true);
     coordinator->Start(particle_count, 0, Clock::now());
@@ -96,8 +96,8 @@ struct StatefulBackend::Impl final : ParticleStore {
     while (!coordinator->SyncDone()) Turn();
   }
 
-  std::vector<matching::MatchResult> ProcessParticles(const filter::ScanStep& scan_step,
-                                                      std::span<const filter::ParticleWork> w) {
+  std::vector<matching::MatchResult> ProcessParticles(
+      const filter::ScanStep& scan_step, std::span<const filter::ParticleWork> w) override {
     step_scan = std::make_shared<const StepScan>(
         StepScan{scan_step.sequence, *scan_step.scan, *scan_step.prepared});
     step_match = scan_step.match;
@@ -110,11 +110,29 @@ struct StatefulBackend::Impl final : ParticleStore {
     return coordinator->EndStep(Clock::now());
   }
 
-  void Resample(std::span<const int> parents) {
+  void Resample(std::span<const int> parents) override {
     coordinator->BeginSync({parents.begin(), parents.end()}, false, Clock::now());
     while (!coordinator->SyncDone()) Turn();
   }
+  const grid::OccupancyGrid& Map(int slot) override {
+    Flush(static_cast<std::size_t>(slot));
+    return container[static_cast<std::size_t>(slot)].map.grid();
+  }
 
+  nlohmann::json AccountingJson() const override {
+    nlohmann::json json = accounting.ToJson();
+    json["run_id"] = run_id_;
+    json["split"] = coordinator ? coordinator->Split() : std::vector<int>{};
+    return json;
+  }
+
+  std::uint64_t run_id() const override { return run_id_; }
+
+  std::string ReplyEndpoint() const override {
+    return "tcp://127.0.0.1:" + std::to_string(EndpointPort(pull.LastEndpoint()));
+  }
+
+ private:
   // --- the loop ----------------------------------------------------------------------------------
 
   void Turn() {
@@ -122,8 +140,8 @@ struct StatefulBackend::Impl final : ParticleStore {
     std::vector<zmq::pollitem_t> items{pull.PollItem(), inbox.PollItem()};
     for (Link& control : controls) items.push_back(control.PollItem());
     const Time now = Clock::now();
-    const auto wait = std::min<Time::duration>(coordinator->NextTimer(now) - now,
-                                               std::chrono::milliseconds(10));
+    const auto wait =
+        std::min<Time::duration>(coordinator->NextTimer(now) - now, std::chrono::milliseconds(10));
     Poll(items, ran_task ? std::chrono::milliseconds(0)
                          : std::chrono::duration_cast<std::chrono::milliseconds>(wait));
     pull.Drain([this](const Frame& frame) {
@@ -142,8 +160,9 @@ struct StatefulBackend::Impl final : ParticleStore {
 
   void Execute(Coordinator::Output output) {
     for (int m : output.reopen) controls[static_cast<std::size_t>(m)].Reopen();
-    for (auto& [m, envelope] : output.control)
-      if (!controls[static_cast<std::size_t>(m)].Send(envelope)) coordinator->OnSendFailed(m);
+    for (auto& message : output.control)
+      if (!controls[static_cast<std::size_t>(message.member)].Send(message.envelope))
+        coordinator->OnSendFailed(message.member);
     for (auto& broadcast : output.broadcast)
       pub.Send(broadcast.envelope,
                broadcast.member == Coordinator::kAll
@@ -221,7 +240,7 @@ struct StatefulBackend::Impl final : ParticleStore {
   }
 
   StatefulOptions options;
-  std::uint64_t run_id;
+  std::uint64_t run_id_;
   Accounting accounting;
   zmq::context_t context;
   Link pub, pull;
@@ -242,42 +261,10 @@ struct StatefulBackend::Impl final : ParticleStore {
   ThreadPool pool;  // last: its threads end before what their tasks use
 };
 
-StatefulBackend::StatefulBackend(StatefulOptions options)
-    : impl_(std::make_unique<Impl>(std::move(options))) {}
-StatefulBackend::~StatefulBackend() = default;
+}  // namespace
 
-void StatefulBackend::Start(int particle_count, const matching::MatcherOptions& matcher,
-                            const grid::GridOptions& grid) {
-  impl_->Start(particle_count, matcher, grid);
-}
-
-std::vector<matching::MatchResult> StatefulBackend::ProcessParticles(
-    const filter::ScanStep& step, std::span<const filter::ParticleWork> work) {
-  return impl_->ProcessParticles(step, work);
-}
-
-void StatefulBackend::Resample(std::span<const int> parents) { impl_->Resample(parents); }
-
-const grid::OccupancyGrid& StatefulBackend::Map(int slot) {
-  impl_->Flush(static_cast<std::size_t>(slot));
-  return impl_->container[static_cast<std::size_t>(slot)].map.grid();
-}
-
-nlohmann::json StatefulBackend::AccountingJson() const {
-  nlohmann::json json = impl_->accounting.ToJson();
-  json["run_id"] = impl_->run_id;
-  json["split"] = Split();
-  return json;
-}
-
-std::uint64_t StatefulBackend::run_id() const { return impl_->run_id; }
-
-std::string StatefulBackend::ReplyEndpoint() const {
-  return "tcp://127.0.0.1:" + std::to_string(EndpointPort(impl_->pull.LastEndpoint()));
-}
-
-std::vector<int> StatefulBackend::Split() const {
-  return impl_->coordinator ? impl_->coordinator->Split() : std::vector<int>{};
+std::unique_ptr<DistributedBackend> MakeBackend(StatefulOptions options) {
+  return std::make_unique<StatefulBackend>(std::move(options));
 }
 
 }  // namespace dgmap::transport

@@ -66,7 +66,7 @@ class Coordination : public ::testing::Test {
          !out.control.empty() || !out.broadcast.empty() || !out.local.empty();
          out = coordinator_->TakeOutput()) {
       local_.insert(local_.end(), out.local.begin(), out.local.end());
-      for (auto& [m, envelope] : out.control) Handle(m, envelope);
+      for (auto& message : out.control) Handle(message.member, message.envelope);
       for (auto& broadcast : out.broadcast)
         for (int m : broadcast.charged) Handle(m, broadcast.envelope);
     }

@@ -1,4 +1,4 @@
-#include "transport/stateless_backend.h"
+#include "transport/distributed_backend.h"
 
 #include <algorithm>
 #include <mutex>
@@ -71,20 +71,11 @@ struct SlotMap {
   }
 };
 
-}  // namespace
-
-struct StatelessBackend::Impl {
-  struct Remote {
-    int index;
-    std::string endpoint;
-    Requester machine;
-    Link link;
-    int peer = PatchLedger::kNobody;
-  };
-
-  explicit Impl(StatelessOptions stateless_options)
+class StatelessBackend final : public DistributedBackend {
+ public:
+  explicit StatelessBackend(StatelessOptions stateless_options)
       : options(std::move(stateless_options)),
-        run_id(FreshIdentifier()),
+        run_id_(FreshIdentifier()),
         accounting("stateless", options.endpoints),
         local_busy(static_cast<std::size_t>(std::max(0, options.local_threads)), false),
         pool(std::max(0, options.local_threads)) {
@@ -94,12 +85,12 @@ struct StatelessBackend::Impl {
       const int index = static_cast<int>(remotes.size());
       remotes.push_back({index, endpoint, Requester(times),
                          Link(context, zmq::socket_type::dealer, "stateless requester " + endpoint,
-                              options.limits, run_id)});
+                              options.limits, run_id_)});
       remotes.back().link.Charge(&accounting, index);
     }
   }
 
-  ~Impl() {
+  ~StatelessBackend() override {
     // Tell the workers they may forget this run's patches (best effort, nobody waits).
     for (Remote& remote : remotes) {
       wire::Envelope goodbye;
@@ -109,7 +100,7 @@ struct StatelessBackend::Impl {
   }
 
   void Start(int particle_count, const matching::MatcherOptions& matcher_options,
-             const grid::GridOptions& grid_options) {
+             const grid::GridOptions& grid_options) override {
     matcher = matcher_options;
     matcher_proto = ToProto(matcher);
     grid_proto = ToProto(grid_options);
@@ -125,8 +116,8 @@ struct StatelessBackend::Impl {
       Turn();
   }
 
-  std::vector<matching::MatchResult> ProcessParticles(const filter::ScanStep& scan_step,
-                                                      std::span<const filter::ParticleWork> w) {
+  std::vector<matching::MatchResult> ProcessParticles(
+      const filter::ScanStep& scan_step, std::span<const filter::ParticleWork> w) override {
     step = &scan_step;
     work = w;
     scan_proto = ToProto(*scan_step.scan);
@@ -152,12 +143,32 @@ struct StatelessBackend::Impl {
     return std::move(results);
   }
 
-  void Resample(std::span<const int> parents) {
+  void Resample(std::span<const int> parents) override {
     filter::ApplyParents(maps, parents);
     filter::ApplyParents(last_executor, parents);
     for (std::size_t slot = 0; slot < parents.size(); ++slot)
       if (parents[slot] != static_cast<int>(slot)) maps[slot].made_at.reset();
   }
+  const grid::OccupancyGrid& Map(int slot) override {
+    return maps[static_cast<std::size_t>(slot)].Materialize().grid();
+  }
+
+  nlohmann::json AccountingJson() const override {
+    nlohmann::json json = accounting.ToJson();
+    json["run_id"] = run_id_;
+    return json;
+  }
+
+  std::uint64_t run_id() const override { return run_id_; }
+
+ private:
+  struct Remote {
+    int index;
+    std::string endpoint;
+    Requester machine;
+    Link link;
+    int peer = PatchLedger::kNobody;
+  };
 
   // --- the loop ----------------------------------------------------------------------------------
 
@@ -191,7 +202,8 @@ struct StatelessBackend::Impl {
     for (Remote& remote : remotes)
       remote.link.Drain([&](Frame& frame) { OnMessage(remote, frame.envelope); },
                         [&] {  // garbage from the worker: do not trust it with more work now
-                          if (remote.machine.live()) Fail(remote, "sent a message that is not valid");
+                          if (remote.machine.live())
+                            Fail(remote, "sent a message that is not valid");
                         });
     inbox.RunAll();
   }
@@ -404,7 +416,7 @@ struct StatelessBackend::Impl {
   }
 
   StatelessOptions options;
-  std::uint64_t run_id;
+  std::uint64_t run_id_;
   Accounting accounting;
   zmq::context_t context;
   std::vector<Remote> remotes;
@@ -429,32 +441,10 @@ struct StatelessBackend::Impl {
   ThreadPool pool;  // last: its threads end before what their tasks use
 };
 
-StatelessBackend::StatelessBackend(StatelessOptions options)
-    : impl_(std::make_unique<Impl>(std::move(options))) {}
-StatelessBackend::~StatelessBackend() = default;
+}  // namespace
 
-void StatelessBackend::Start(int particle_count, const matching::MatcherOptions& matcher,
-                             const grid::GridOptions& grid) {
-  impl_->Start(particle_count, matcher, grid);
+std::unique_ptr<DistributedBackend> MakeBackend(StatelessOptions options) {
+  return std::make_unique<StatelessBackend>(std::move(options));
 }
-
-std::vector<matching::MatchResult> StatelessBackend::ProcessParticles(
-    const filter::ScanStep& step, std::span<const filter::ParticleWork> work) {
-  return impl_->ProcessParticles(step, work);
-}
-
-void StatelessBackend::Resample(std::span<const int> parents) { impl_->Resample(parents); }
-
-const grid::OccupancyGrid& StatelessBackend::Map(int slot) {
-  return impl_->maps[static_cast<std::size_t>(slot)].Materialize().grid();
-}
-
-nlohmann::json StatelessBackend::AccountingJson() const {
-  nlohmann::json json = impl_->accounting.ToJson();
-  json["run_id"] = impl_->run_id;
-  return json;
-}
-
-std::uint64_t StatelessBackend::run_id() const { return impl_->run_id; }
 
 }  // namespace dgmap::transport

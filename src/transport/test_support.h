@@ -70,7 +70,7 @@ inline zmq::socket_t Socket(zmq::context_t& context, zmq::socket_type type) {
 
 inline void SendBytes(zmq::socket_t& socket, const std::string& bytes, bool more = false) {
   (void)socket.send(zmq::buffer(bytes), more ? zmq::send_flags::sndmore | zmq::send_flags::dontwait
-                                       : zmq::send_flags::dontwait);
+                                             : zmq::send_flags::dontwait);
 }
 
 // An envelope stamped as a peer stamps it.

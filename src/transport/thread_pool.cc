@@ -12,7 +12,8 @@ ThreadPool::ThreadPool(int threads) {
       for (;;) {
         ready_.wait(lock, [this] { return stopping_ || !tasks_.empty(); });
         if (stopping_) return;
-        std::function<void()> task = Take();
+        std::function<void()> task = std::move(tasks_.front());
+        tasks_.pop_front();
         lock.unlock();
         task();
         lock.lock();
@@ -24,16 +25,14 @@ ThreadPool::~ThreadPool() {
   {
     std::lock_guard lock(mutex_);
     stopping_ = true;
-    tasks_.clear();  // what has not started is dropped; what runs is waited for
+    tasks_.clear();
   }
   ready_.notify_all();
   for (std::thread& thread : threads_) thread.join();
 }
 
-std::function<void()> ThreadPool::Take() {
-  std::function<void()> task = std::move(tasks_.front());
-  tasks_.pop_front();
-  return task;
+int ThreadPool::HardwareThreads() {
+  return static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
 }
 
 void ThreadPool::Post(std::function<void()> task) {
@@ -47,7 +46,8 @@ void ThreadPool::Post(std::function<void()> task) {
 bool ThreadPool::RunOne() {
   std::unique_lock lock(mutex_);
   if (tasks_.empty()) return false;
-  std::function<void()> task = Take();
+  std::function<void()> task = std::move(tasks_.front());
+  tasks_.pop_front();
   lock.unlock();
   task();
   return true;
@@ -56,28 +56,22 @@ bool ThreadPool::RunOne() {
 void ThreadPool::ForEach(std::size_t count, const std::function<void(std::size_t)>& body) {
   std::atomic<std::size_t> next{0};
   auto drain = [&] {
-    for (std::size_t i = next.fetch_add(1); i < count; i = next.fetch_add(1)) body(i);
+    for (std::size_t i = next++; i < count; i = next++) body(i);
   };
-  const std::size_t helpers = std::min(threads_.size(), count > 0 ? count - 1 : 0);
   std::mutex mutex;
   std::condition_variable finished;
-  std::size_t running = helpers;
-  for (std::size_t h = 0; h < helpers; ++h)
+  std::size_t helping = std::min(threads_.size(), count > 0 ? count - 1 : 0);
+  for (std::size_t h = helping; h > 0; --h)
     Post([&] {
       drain();
-      std::lock_guard lock(mutex);
-      if (--running == 0) finished.notify_one();
+      std::lock_guard lock(mutex);  // (held while notifying: the waiter may end right after)
+      if (--helping == 0) finished.notify_one();
     });
   drain();
-  // A helper still queued (the pool is busy with other tasks) is run here rather than waited for.
-  while (RunOne()) {
+  while (RunOne()) {  // helpers still queued (the pool is busy elsewhere) run here
   }
   std::unique_lock lock(mutex);
-  finished.wait(lock, [&] { return running == 0; });
-}
-
-int ThreadPool::HardwareThreads() {
-  return static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  finished.wait(lock, [&] { return helping == 0; });
 }
 
 }  // namespace dgmap::transport

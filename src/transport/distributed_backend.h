@@ -1,0 +1,61 @@
+#pragma once
+// The distributed back ends (paper, Section III-B): the MatchingBackend interface with real
+// workers behind it, and their traffic figures. Stateless (stateless_backend.cc): a work queue of
+// particle slots, one requester per worker and local threads; each WorkPackage carries a map.
+// Stateful (stateful_backend.cc): every worker holds its share of the particles and the main
+// robot a full copy, the Particle Container; maps travel only after resampling. The protocols'
+// decisions are in stateless.h and stateful.h, their messages in docs/PROTOCOL.md.
+
+#include <chrono>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "filter/matching_backend.h"
+#include "transport/codec.h"
+
+namespace dgmap::transport {
+
+struct StatelessOptions {
+  std::vector<std::string> endpoints;  // workers (tcp://HOST:PORT)
+  int local_threads = 0;               // executors that match in this process (shared memory)
+  std::chrono::milliseconds request_timeout{2000};
+  std::chrono::milliseconds retry_interval{250};  // a silent worker is pinged this often
+  std::chrono::milliseconds join_wait{1500};      // Start waits this long for first Pongs
+  int pipeline_depth = 2;                         // requests a requester keeps at its worker
+  int batch = 0;  // particles per WorkPackage at most (0: from N and the workers, 1 to 8)
+  std::size_t pending_changes = 400;  // reply changes a map gathers before they are applied
+  DecodeLimits limits;
+  int full_map_sample_every = 128;  // every n-th WorkPackage measures a full map (accounting)
+};
+
+struct StatefulOptions {
+  std::vector<std::string> endpoints;  // workers (tcp://HOST:PORT)
+  int local_threads = 0;               // the main robot's own share (and who rescues)
+  std::vector<int> split;  // particles per worker in endpoint order, the rest local; empty: auto
+  std::chrono::milliseconds resend_after{150};   // silent this long: resend over the control link
+  std::chrono::milliseconds timeout{2000};       // silent this long: the worker is dead
+  std::chrono::milliseconds join_wait{1500};     // Start waits this long for first Pongs
+  std::chrono::milliseconds ping_interval{250};  // absent and dead workers are pinged this often
+  int rebalance_interval = 8;                    // steps between "auto" split decisions
+  // The address workers connect back to; empty: the address they see our control messages from.
+  std::string advertised_host;
+  DecodeLimits limits;
+};
+
+class DistributedBackend : public filter::MatchingBackend {
+ public:
+  virtual nlohmann::json AccountingJson() const = 0;  // stats.json["distributed"]
+  virtual std::uint64_t run_id() const = 0;
+  // Stateful: where the workers push their replies, on loopback (tests send garbage there).
+  virtual std::string ReplyEndpoint() const { return {}; }
+};
+
+std::unique_ptr<DistributedBackend> MakeBackend(StatelessOptions options);
+// Throws std::invalid_argument for a split that does not fit the workers (or, at Start, the
+// particles).
+std::unique_ptr<DistributedBackend> MakeBackend(StatefulOptions options);
+
+}  // namespace dgmap::transport
