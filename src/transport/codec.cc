@@ -125,25 +125,29 @@ geometry::Pose2 ApplyStep(const geometry::Pose2& from, const PoseStep& step) {
   return {apply(from.x, step[0]), apply(from.y, step[1]), apply(from.theta, step[2])};
 }
 
-wire::MatcherOptions ToProto(const matching::MatcherOptions& o) {
-  wire::MatcherOptions proto;
-  proto.set_max_range(o.maxRange);
-  proto.set_max_urange(o.maxUrange);
-  proto.set_sigma(o.sigma);
-  proto.set_kernel_size(o.kernelSize);
-  proto.set_lstep(o.lstep);
-  proto.set_astep(o.astep);
-  proto.set_iterations(o.iterations);
-  proto.set_lsigma(o.lsigma);
-  proto.set_lskip(o.lskip);
-  proto.set_minimum_score(o.minimumScore);
-  proto.set_free_cell_check(o.freeCellCheck);
-  proto.set_improved_proposal(o.improved_proposal);
-  proto.set_llsamplerange(o.llsamplerange);
-  proto.set_llsamplestep(o.llsamplestep);
-  proto.set_lasamplerange(o.lasamplerange);
-  proto.set_lasamplestep(o.lasamplestep);
-  return proto;
+void SetOptions(wire::MatcherOptions& m, wire::GridOptions& g, const matching::MatcherOptions& o,
+                const grid::GridOptions& grid) {
+  m.set_max_range(o.maxRange);
+  m.set_max_urange(o.maxUrange);
+  m.set_sigma(o.sigma);
+  m.set_kernel_size(o.kernelSize);
+  m.set_lstep(o.lstep);
+  m.set_astep(o.astep);
+  m.set_iterations(o.iterations);
+  m.set_lsigma(o.lsigma);
+  m.set_lskip(o.lskip);
+  m.set_minimum_score(o.minimumScore);
+  m.set_free_cell_check(o.freeCellCheck);
+  m.set_improved_proposal(o.improved_proposal);
+  m.set_llsamplerange(o.llsamplerange);
+  m.set_llsamplestep(o.llsamplestep);
+  m.set_lasamplerange(o.lasamplerange);
+  m.set_lasamplestep(o.lasamplestep);
+  g.set_delta(grid.delta);
+  g.set_xmin(grid.xmin);
+  g.set_ymin(grid.ymin);
+  g.set_xmax(grid.xmax);
+  g.set_ymax(grid.ymax);
 }
 
 matching::MatcherOptions FromProto(const wire::MatcherOptions& p) {
@@ -151,16 +155,6 @@ matching::MatcherOptions FromProto(const wire::MatcherOptions& p) {
           p.lstep(),         p.astep(),         p.iterations(),      p.lsigma(),
           p.lskip(),         p.minimum_score(), p.free_cell_check(), p.improved_proposal(),
           p.llsamplerange(), p.llsamplestep(),  p.lasamplerange(),   p.lasamplestep()};
-}
-
-wire::GridOptions ToProto(const grid::GridOptions& options) {
-  wire::GridOptions proto;
-  proto.set_delta(options.delta);
-  proto.set_xmin(options.xmin);
-  proto.set_ymin(options.ymin);
-  proto.set_xmax(options.xmax);
-  proto.set_ymax(options.ymax);
-  return proto;
 }
 
 grid::GridOptions FromProto(const wire::GridOptions& p) {

@@ -82,9 +82,15 @@ using PoseStep = std::array<std::int64_t, 3>;
 PoseStep StepBetween(const geometry::Pose2& from, const geometry::Pose2& to);
 geometry::Pose2 ApplyStep(const geometry::Pose2& from, const PoseStep& step);
 
-wire::MatcherOptions ToProto(const matching::MatcherOptions& options);
+// The options a WorkPackage or a StartPackage carries.
+void SetOptions(wire::MatcherOptions& to_matcher, wire::GridOptions& to_grid,
+                const matching::MatcherOptions& matcher, const grid::GridOptions& grid);
+template <typename Message>
+void SetOptions(Message& message, const matching::MatcherOptions& matcher,
+                const grid::GridOptions& grid) {
+  SetOptions(*message.mutable_matcher(), *message.mutable_grid(), matcher, grid);
+}
 matching::MatcherOptions FromProto(const wire::MatcherOptions& proto);
-wire::GridOptions ToProto(const grid::GridOptions& options);
 grid::GridOptions FromProto(const wire::GridOptions& proto);
 wire::LaserScan ToProto(const geometry::LaserScan& scan);
 geometry::LaserScan FromProto(const wire::LaserScan& proto);

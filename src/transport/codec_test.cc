@@ -56,8 +56,7 @@ wire::Envelope SamplePackage() {
   package.set_step(17);
   package.add_slot(4);
   package.add_slot(9);
-  *package.mutable_matcher() = ToProto(matching::MatcherOptions{});
-  *package.mutable_grid() = ToProto(grid::GridOptions{});
+  SetOptions(package, {}, {});
   *package.mutable_scan() =
       ToProto(dgmap::testing::SimulateScan(dgmap::testing::Room(), {0.1, 0.2, 0.3}, 181, 12.5));
   std::vector<filter::ParticleWork> work(2);
@@ -80,7 +79,9 @@ TEST(Codec, DomainDataRoundTripsBitForBit) {
   matching::MatcherOptions matcher;
   matcher.improved_proposal = true;
   matcher.sigma = 0.0123456789;
-  EXPECT_EQ(FromProto(ToProto(matcher)), matcher);
+  wire::StartPackage start;
+  SetOptions(start, matcher, {});
+  EXPECT_EQ(FromProto(start.matcher()), matcher);
   geometry::LaserScan scan =
       dgmap::testing::SimulateScan(dgmap::testing::Room(), {0.1, 0.2, 0.3}, 181, 12.5);
   scan.ranges[3] = std::numeric_limits<float>::quiet_NaN();

@@ -54,24 +54,23 @@ const std::vector<geometry::SensorFrame> Shorter(std::size_t frames) {
 }
 
 // Short timeouts: a dead worker costs a test little time.
-StatelessOptions FastStateless(std::vector<std::string> endpoints) {
-  StatelessOptions options;
+template <typename Options>
+Options Fast(std::vector<std::string> endpoints) {
+  using std::chrono::milliseconds;
+  Options options;
   options.endpoints = std::move(endpoints);
-  options.request_timeout = std::chrono::milliseconds(600);
-  options.retry_interval = std::chrono::milliseconds(100);
-  options.join_wait = std::chrono::milliseconds(1500);
+  options.join_wait = milliseconds(1500);
+  if constexpr (std::is_same_v<Options, StatelessOptions>) {
+    options.request_timeout = milliseconds(600);
+    options.retry_interval = milliseconds(100);
+  } else {
+    options.timeout = milliseconds(600);
+    options.resend_after = options.ping_interval = milliseconds(100);
+  }
   return options;
 }
-
-StatefulOptions FastStateful(std::vector<std::string> endpoints) {
-  StatefulOptions options;
-  options.endpoints = std::move(endpoints);
-  options.timeout = std::chrono::milliseconds(600);
-  options.resend_after = std::chrono::milliseconds(100);
-  options.ping_interval = std::chrono::milliseconds(100);
-  options.join_wait = std::chrono::milliseconds(1500);
-  return options;
-}
+const auto FastStateless = Fast<StatelessOptions>;
+const auto FastStateful = Fast<StatefulOptions>;
 
 double Counter(const nlohmann::json& accounting, const char* name) {
   return accounting.contains(name) ? accounting[name].get<double>() : 0.0;
@@ -258,8 +257,7 @@ std::vector<std::string> GarbageFrames(std::uint64_t run_id) {
   wire::WorkPackage& work = *package.mutable_work_package();
   *work.mutable_scan() =
       ToProto(dgmap::testing::SimulateScan(dgmap::testing::Room(), {0, 0, 0}, 181));
-  *work.mutable_matcher() = ToProto(matching::MatcherOptions{});
-  *work.mutable_grid() = ToProto(grid::GridOptions{});
+  SetOptions(work, {}, {});
   work.add_slot(2);
   for (int i = 0; i < 3; ++i) work.add_predicted(0.0);
   work.set_patches(
@@ -377,8 +375,7 @@ TEST(StatelessWorker, AsksForTheTableOfABaseMapItDoesNotHave) {
   package.add_slot(7);
   for (int i = 0; i < 3; ++i) package.add_predicted(0.0);
   *package.mutable_scan() = ToProto(frames.front().scan);
-  *package.mutable_matcher() = ToProto(matching::MatcherOptions{});
-  *package.mutable_grid() = ToProto(grid::GridOptions{});
+  SetOptions(package, {}, {});
   package.set_patches(CompressBundle({{{}}, {}}));
   package.add_base(4);  // "the map you made for slot 7 at step 3"
   test::SendBytes(dealer, test::Encoded(request, 78));

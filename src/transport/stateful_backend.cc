@@ -75,8 +75,7 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
     matcher = matcher_options;
     container.assign(static_cast<std::size_t>(particle_count), ContainerSlot{KeyedMap(grid), {}});
     wire::StartPackage start;
-    *start.mutable_matcher() = ToProto(matcher);
-    *start.mutable_grid() = ToProto(grid);
+    SetOptions(start, matcher, grid);
     start.set_main_host(options.advertised_host);
     start.set_broadcast_port(EndpointPort(pub.LastEndpoint()));
     start.set_reply_port(EndpointPort(pull.LastEndpoint()));

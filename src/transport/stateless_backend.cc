@@ -102,8 +102,7 @@ class StatelessBackend final : public DistributedBackend {
   void Start(int particle_count, const matching::MatcherOptions& matcher_options,
              const grid::GridOptions& grid_options) override {
     matcher = matcher_options;
-    matcher_proto = ToProto(matcher);
-    grid_proto = ToProto(grid_options);
+    SetOptions(options_package, matcher, grid_options);
     maps.assign(static_cast<std::size_t>(particle_count), SlotMap(grid_options));
     last_executor.assign(static_cast<std::size_t>(particle_count), -1);
     if (started) return;
@@ -279,11 +278,9 @@ class StatelessBackend final : public DistributedBackend {
   // The WorkPackage of `slots` for the remote's worker; its envelope sequence, 0 if not sent.
   std::uint64_t SendPackage(Remote& remote, const std::vector<int>& slots, const Resend& resend) {
     wire::Envelope envelope;
-    wire::WorkPackage& package = *envelope.mutable_work_package();
+    wire::WorkPackage& package = *envelope.mutable_work_package() = options_package;
     package.set_step(step->sequence);
     package.set_match(step->match);
-    *package.mutable_matcher() = matcher_proto;
-    *package.mutable_grid() = grid_proto;
     *package.mutable_scan() = scan_proto;
     BundleBuilder builder(ledger, remote.peer, resend);
     std::vector<filter::ParticleWork> chosen;
@@ -425,8 +422,7 @@ class StatelessBackend final : public DistributedBackend {
   WorkQueue queue;
 
   matching::MatcherOptions matcher;
-  wire::MatcherOptions matcher_proto;
-  wire::GridOptions grid_proto;
+  wire::WorkPackage options_package;  // the matcher's and the grid's options
   std::vector<SlotMap> maps;
   std::vector<int> last_executor;  // who matched each slot (or its parent) last
 

@@ -138,27 +138,35 @@ void CheckLoad(const wire::WorkerLoad& load) {
   CheckRange(load.wall_seconds(), 0.0, 1e12, "load.wall_seconds");
 }
 
-// --- one validator per message kind
-// ---------------------------------------------------------------
+// The particles of a WorkPackage or a SensorData: distinct slots, a pose and, if any, the noise
+// of each, and the scan.
+template <typename Message>
+void CheckParticles(const Message& m, const google::protobuf::RepeatedField<double>& poses,
+                    std::size_t most, const char* kind) {
+  const auto n = static_cast<std::size_t>(m.slot_size());
+  const std::string what(kind);
+  CheckAtMost(m.slot(), most, (what + ".slot").c_str());
+  CheckDistinct(m.slot(), (what + ".slot").c_str());
+  CheckCount(poses, 3 * n, (what + " poses").c_str());
+  CheckPoses(poses, (what + " poses").c_str());
+  CheckCount(m.noise(), 3 * n, (what + ".noise").c_str(), true);
+  CheckFinite(m.noise(), (what + ".noise").c_str());
+  CheckScan(m.scan());
+}
+
+// --- one validator per message kind -----------------------------------------------------------
 
 const Validator<wire::WorkPackage> kWorkPackage([](const wire::WorkPackage& m,
                                                    const DecodeLimits&) {
-  const auto n = static_cast<std::size_t>(m.slot_size());
-  if (n == 0) Fail("work_package without particles");
-  CheckAtMost(m.slot(), kMaxPackageSlots, "work_package.slot");
-  CheckDistinct(m.slot(), "work_package.slot");
-  CheckCount(m.predicted(), 3 * n, "work_package.predicted");
-  CheckPoses(m.predicted(), "work_package.predicted");
-  CheckCount(m.noise(), 3 * n, "work_package.noise", true);
-  CheckFinite(m.noise(), "work_package.noise");
-  CheckCount(m.base(), n, "work_package.base", true);
+  if (m.slot_size() == 0) Fail("work_package without particles");
+  CheckParticles(m, m.predicted(), kMaxPackageSlots, "work_package");
+  CheckCount(m.base(), static_cast<std::size_t>(m.slot_size()), "work_package.base", true);
   for (std::uint64_t base : m.base())
     if (base > m.step())
       Fail("work_package.base: a map from step " + std::to_string(base - 1) + " for step " +
            std::to_string(m.step()));
   CheckMatcher(m.matcher());
   CheckGrid(m.grid());
-  CheckScan(m.scan());
 });
 
 const Validator<wire::WorkReply> kWorkReply([](const wire::WorkReply& m, const DecodeLimits&) {
@@ -203,14 +211,7 @@ const Validator<wire::StartPackage> kStartPackage([](const wire::StartPackage& m
 });
 
 const Validator<wire::SensorData> kSensorData([](const wire::SensorData& m, const DecodeLimits&) {
-  const auto n = static_cast<std::size_t>(m.slot_size());
-  CheckAtMost(m.slot(), kMaxSlots, "sensor_data.slot");
-  CheckDistinct(m.slot(), "sensor_data.slot");
-  CheckCount(m.pose(), 3 * n, "sensor_data.pose");
-  CheckPoses(m.pose(), "sensor_data.pose");
-  CheckCount(m.noise(), 3 * n, "sensor_data.noise", true);
-  CheckFinite(m.noise(), "sensor_data.noise");
-  CheckScan(m.scan());
+  CheckParticles(m, m.pose(), kMaxSlots, "sensor_data");
 });
 
 const Validator<wire::IndexMessage> kIndexMessage([](const wire::IndexMessage& m,

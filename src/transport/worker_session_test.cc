@@ -69,8 +69,7 @@ class Session : public ::testing::Test {
     start.set_member(kMember);
     start.set_epoch(3);
     start.set_particle_count(kParticles);
-    *start.mutable_matcher() = ToProto(matching::MatcherOptions{});
-    *start.mutable_grid() = ToProto(grid::GridOptions{});
+    SetOptions(start, {}, {});
     start.set_next_step(next_step);
     return WorkerSession(99, start, At(0), cache, [](double busy) {
       wire::WorkerLoad load;
