@@ -2,9 +2,13 @@ find_package(nlohmann_json REQUIRED)
 find_package(CLI11 REQUIRED)
 # Every *_command.cc registers one sub-command of `dgmap` (see command.h).
 file(GLOB DGMAP_COMMAND_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_command.cc)
+# Starting `dgmap worker` processes (--spawn-workers, and the transport tests).
+add_library(dgmap_worker_process worker_process.cc)
+target_link_libraries(dgmap_worker_process PRIVATE dgmap_warnings)
 add_library(dgmap_run run_pipeline.cc backend_factory.cc progress.cc)
 target_compile_definitions(dgmap_run PRIVATE DGMAP_VERSION="${PROJECT_VERSION}")
-target_link_libraries(dgmap_run PUBLIC dgmap_app_libraries PRIVATE dgmap_warnings)
+target_link_libraries(dgmap_run PUBLIC dgmap_app_libraries dgmap_worker_process
+  PRIVATE dgmap_warnings)
 add_executable(dgmap dgmap_main.cc ${DGMAP_COMMAND_SOURCES})
 target_compile_definitions(dgmap PRIVATE DGMAP_VERSION="${PROJECT_VERSION}")
 target_link_libraries(dgmap PRIVATE dgmap_run dgmap_app_libraries CLI11::CLI11 dgmap_warnings)

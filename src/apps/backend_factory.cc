@@ -2,10 +2,11 @@
 
 #include <cstdlib>
 
+#include "apps/worker_process.h"
+
 #include "transport/distributed_backend.h"
 #include "transport/link.h"
 #include "transport/threads_backend.h"
-#include "transport/worker_process.h"
 #include "transport/worker_server.h"
 
 namespace dgmap::apps {
@@ -16,14 +17,13 @@ std::filesystem::path WorkerProgram() {
   if (const char* program = std::getenv("DGMAP_WORKER_PROGRAM");
       program != nullptr && *program != '\0')
     return program;
-  return transport::SelfExecutable();
+  return SelfExecutable();
 }
 
 // The PIDs of --spawn-workers' processes, so that a test can check they are gone afterwards.
-nlohmann::json WithSpawned(nlohmann::json accounting,
-                           const std::vector<transport::WorkerProcess>& spawned) {
+nlohmann::json WithSpawned(nlohmann::json accounting, const std::vector<WorkerProcess>& spawned) {
   nlohmann::json pids = nlohmann::json::array();
-  for (const transport::WorkerProcess& worker : spawned) pids.push_back(worker.pid());
+  for (const WorkerProcess& worker : spawned) pids.push_back(worker.pid());
   accounting["spawned_worker_pids"] = pids;
   return accounting;
 }
@@ -63,11 +63,11 @@ BackendHandle MakeBackend(const config::Parameters& parameters, int spawn_worker
                                  " workers");
   transport::LogToStandardError(spdlog::level::warn);
   transport::KeepFreedMemory();
-  auto spawned = std::make_shared<std::vector<transport::WorkerProcess>>();
-  transport::SpawnOptions spawn;
+  auto spawned = std::make_shared<std::vector<WorkerProcess>>();
+  SpawnOptions spawn;
   spawn.extra = {"--threads", "1", "--quiet"};
   for (int k = 0; k < spawn_workers; ++k) {
-    spawned->push_back(transport::WorkerProcess::Spawn(WorkerProgram(), spawn));
+    spawned->push_back(WorkerProcess::Spawn(WorkerProgram(), spawn));
     endpoints.push_back(spawned->back().endpoint());
   }
   handle.resources = spawned;

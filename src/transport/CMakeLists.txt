@@ -33,7 +33,6 @@ add_library(dgmap_transport
   thread_pool.cc
   threads_backend.cc
   validate.cc
-  worker_process.cc
   worker_server.cc
   worker_session.cc)
 target_link_libraries(dgmap_transport
@@ -45,5 +44,5 @@ target_link_libraries(dgmap_app_libraries INTERFACE dgmap_transport)
 dgmap_test(transport_test
   SOURCES backend_suite_test.cc cli_test.cc codec_test.cc keyed_map_test.cc patch_sync_test.cc
     robustness_test.cc stateful_test.cc stateless_test.cc worker_session_test.cc
-  LIBS dgmap_transport dgmap_io spdlog::spdlog)
+  LIBS dgmap_transport dgmap_worker_process dgmap_io spdlog::spdlog)
 add_dependencies(transport_test dgmap)

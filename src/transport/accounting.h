@@ -1,11 +1,9 @@
 #pragma once
 // Traffic and load figures of a distributed back end, for stats.json["distributed"]: bytes per
 // message kind and per worker, particles and busy time per worker, each worker's CPU load sampled
-// over the run (the paper's Table IV), and the counters of what happened (Counter). Thread-safe.
+// over the run (the paper's Table IV), and the counters of what happened. Thread-safe.
 
 #include <array>
-#include <cstdint>
-#include <map>
 #include <mutex>
 #include <string>
 #include <string_view>
@@ -49,7 +47,7 @@ class Accounting {
  public:
   static constexpr int kLocal = -1;  // the main robot's own threads
 
-  Accounting(std::string architecture, std::vector<std::string> member_names);
+  Accounting(std::string architecture, const std::vector<std::string>& member_names);
 
   void Sent(int member, std::string_view kind, std::size_t bytes);
   void Received(int member, std::string_view kind, std::size_t bytes);
@@ -59,27 +57,19 @@ class Accounting {
   void Load(int member, const wire::WorkerLoad& load);
   void Count(Counter counter, double amount = 1.0);
   double Get(Counter counter) const;
-
   nlohmann::json ToJson() const;
-  static std::string_view Name(Counter counter);  // as in stats.json
 
  private:
-  using Bytes = std::map<std::string, std::uint64_t, std::less<>>;
-  struct Member {
-    Bytes sent, received;
-    std::uint64_t particles = 0;
-    double busy_seconds = 0.0;
-    bool has_clock = false;
-    double last_cpu = 0.0, last_wall = 0.0;
-    std::vector<double> load_samples;
+  struct Clock {
+    bool known = false;
+    double cpu = 0.0, wall = 0.0;
+    std::vector<double> samples;
   };
-  Member& At(int member);
+  nlohmann::json& At(int member);  // a worker's figures, or the main robot's
 
-  std::string architecture_;
-  std::vector<std::string> names_;
   mutable std::mutex mutex_;
-  std::vector<Member> members_;
-  Member local_;
+  nlohmann::json json_;
+  std::vector<Clock> clocks_;
   std::array<double, static_cast<std::size_t>(Counter::kCount)> counters_{};
 };
 

@@ -22,6 +22,9 @@ namespace dgmap::transport {
 
 // The time the protocol machines are given (they read no clock themselves).
 using Time = std::chrono::steady_clock::time_point;
+inline double Seconds(Time::duration duration) {
+  return std::chrono::duration<double>(duration).count();
+}
 
 // Bounds on what a peer can make us allocate or compute.
 struct DecodeLimits {

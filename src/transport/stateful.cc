@@ -12,8 +12,6 @@ namespace {
 
 constexpr int kNobody = -2;
 
-double Seconds(Time::duration duration) { return std::chrono::duration<double>(duration).count(); }
-
 // The (member, epoch) a message from a member names itself by: its fields of those names.
 std::optional<std::pair<std::uint32_t, std::uint32_t>> SenderOf(const wire::Envelope& envelope) {
   if (envelope.body_case() == wire::Envelope::BODY_NOT_SET) return std::nullopt;

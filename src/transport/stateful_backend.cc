@@ -177,7 +177,7 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
         const matching::MatchResult result =
             filter::ProcessParticle(entry.map.grid(), step, w, matcher);
         entry.map.NameChanges(scan->step, slot);
-        const double busy = std::chrono::duration<double>(Clock::now() - start).count();
+        const double busy = Seconds(Clock::now() - start);
         inbox.Post([this, slot, result, busy] {
           coordinator->OnLocalResult(slot, result, busy, Clock::now());
         });

@@ -13,10 +13,6 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 
-double SecondsSince(Time start) {
-  return std::chrono::duration<double>(Clock::now() - start).count();
-}
-
 bool TableOrder(const PatchKey& a, const PatchKey& b) {
   return a.py != b.py ? a.py < b.py : a.px < b.px;
 }
@@ -191,7 +187,7 @@ class StatelessBackend final : public DistributedBackend {
       const int slot = queue.Take(remotes.size(), 1, 1).front();
       const Time start = Clock::now();
       Finish(slot, ProcessLocal(slot), -1);
-      accounting.Matched(Accounting::kLocal, 1, SecondsSince(start));
+      accounting.Matched(Accounting::kLocal, 1, Seconds(Clock::now() - start));
       return;
     }
     std::vector<zmq::pollitem_t> items{inbox.PollItem()};
@@ -368,8 +364,9 @@ class StatelessBackend final : public DistributedBackend {
     accounting.Matched(remote.index, static_cast<std::size_t>(reply.slot_size()),
                        reply.load().busy_seconds());
     accounting.Load(remote.index, reply.load());
-    accounting.Count(Counter::kNetworkWaitSeconds,
-                     std::max(0.0, SecondsSince(request.sent) - reply.load().busy_seconds()));
+    accounting.Count(
+        Counter::kNetworkWaitSeconds,
+        std::max(0.0, Seconds(Clock::now() - request.sent) - reply.load().busy_seconds()));
     remote.machine.Completed(request);
   }
 
@@ -396,7 +393,7 @@ class StatelessBackend final : public DistributedBackend {
       pool.Post([this, slot = slots.front(), executor, j] {
         const Time start = Clock::now();
         const matching::MatchResult result = ProcessLocal(slot);
-        const double busy = SecondsSince(start);
+        const double busy = Seconds(Clock::now() - start);
         inbox.Post([this, slot, executor, j, result, busy] {
           local_busy[j] = false;
           accounting.Matched(Accounting::kLocal, 1, busy);

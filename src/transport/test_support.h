@@ -14,10 +14,15 @@
 
 #include <zmq_addon.hpp>
 
+#include "apps/worker_process.h"
 #include "filter/slam_session.h"
 #include "testing/paths.h"
 #include "transport/validate.h"
-#include "transport/worker_process.h"
+
+namespace dgmap::transport {
+using apps::SpawnOptions;
+using apps::WorkerProcess;
+}  // namespace dgmap::transport
 
 namespace dgmap::transport::test {
 

@@ -12,10 +12,6 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 
-double SecondsSince(Clock::time_point start) {
-  return std::chrono::duration<double>(Clock::now() - start).count();
-}
-
 MapBounds Union(const std::optional<MapBounds>& a, const MapBounds& b) {
   if (!a) return b;
   const int x0 = std::min(a->origin_x, b.origin_x), y0 = std::min(a->origin_y, b.origin_y);
@@ -146,7 +142,7 @@ struct WorkerServer::Impl {
       pool.Post([this, machine = session.machine, task] {
         const auto start = Clock::now();
         const matching::MatchResult result = machine->Compute(task);
-        const double busy = SecondsSince(start);
+        const double busy = Seconds(Clock::now() - start);
         inbox.Post([this, machine, task, result, busy] {
           auto it = sessions.find(machine->run());
           if (it != sessions.end() && it->second.machine == machine)  // not replaced since
@@ -238,7 +234,7 @@ struct WorkerServer::Impl {
     }
     if (!changed.contents.empty()) work_reply.set_changed_patches(CompressBundle(changed));
     if (bounds) *work_reply.mutable_bounds() = ToProto(*bounds);
-    *work_reply.mutable_load() = ProcessLoad(SecondsSince(start));
+    *work_reply.mutable_load() = ProcessLoad(Seconds(Clock::now() - start));
     for (int i = 0; i < package.slot_size(); ++i)
       PutLastMap(run, package.slot(i),
                  {std::move(maps[static_cast<std::size_t>(i)]), package.step()});

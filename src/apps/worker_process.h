@@ -10,7 +10,7 @@
 #include <string>
 #include <vector>
 
-namespace dgmap::transport {
+namespace dgmap::apps {
 
 struct SpawnOptions {
   std::vector<std::string> extra;   // more worker arguments (--threads 2, --quiet, …)
@@ -50,4 +50,4 @@ class WorkerProcess {
 // This program's own executable (for spawning workers from `dgmap run`).
 std::filesystem::path SelfExecutable();
 
-}  // namespace dgmap::transport
+}  // namespace dgmap::apps

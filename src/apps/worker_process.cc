@@ -1,4 +1,4 @@
-#include "transport/worker_process.h"
+#include "apps/worker_process.h"
 
 #include <fcntl.h>
 #include <poll.h>
@@ -12,7 +12,7 @@
 #include <stdexcept>
 #include <thread>
 
-namespace dgmap::transport {
+namespace dgmap::apps {
 namespace {
 
 constexpr std::string_view kListening = "listening on ";
@@ -130,4 +130,4 @@ void WorkerProcess::Kill() {
 
 std::filesystem::path SelfExecutable() { return std::filesystem::read_symlink("/proc/self/exe"); }
 
-}  // namespace dgmap::transport
+}  // namespace dgmap::apps
