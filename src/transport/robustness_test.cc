@@ -350,14 +350,35 @@ TEST(Garbage, WorkerRejectsGarbageAndTruncatedFramesAndKeepsServing) {
 TEST(StatefulWorker, TransfersCompleteWithAnEmptyPatchCache) {
   std::vector<WorkerProcess> workers;
   for (int i = 0; i < 2; ++i) workers.push_back(test::SpawnWorker({"--quiet", "--cache-mb", "0"}));
-  StatefulOptions options = FastStateful(test::Endpoints(workers));
+  StatefulOptions options;
+  options.endpoints = test::Endpoints(workers);
   options.split = {11, 19};  // uneven, so that resampling moves particles between the workers
+  // Nobody dies here, so no silence limit has to be short: one a loaded machine cannot reach
+  // (a transfer into an empty cache is slow under load) keeps worker_deaths == 0 a statement about
+  // the protocol, not about the scheduler. Start returns as soon as both have answered.
+  options.timeout = options.join_wait = std::chrono::minutes(2);
   auto backend = MakeBackend(options);
   test::ExpectSameRun(IntelClassical(), test::Run(*backend, IntelPrefix(), IntelOptions()));
   const nlohmann::json accounting = backend->AccountingJson();
   EXPECT_GT(Counter(accounting, "particles_transferred"), 0.0) << accounting.dump(1);
   EXPECT_GT(Counter(accounting, "missing_patch_rounds"), 0.0) << accounting.dump(1);
   EXPECT_EQ(Counter(accounting, "worker_deaths"), 0.0) << accounting.dump(1);
+}
+
+// The same for Stateless: workers that keep no patch outside the maps they hold answer packages
+// that name patches of other particles' maps with MissingPatches; every package is still matched
+// (the rule of patch_sync.h ends each exchange) and nobody is taken for dead.
+TEST(StatelessWorker, PackagesCompleteWithAnEmptyPatchCache) {
+  std::vector<WorkerProcess> workers;
+  for (int i = 0; i < 2; ++i) workers.push_back(test::SpawnWorker({"--quiet", "--cache-mb", "0"}));
+  StatelessOptions options;
+  options.endpoints = test::Endpoints(workers);
+  options.request_timeout = options.join_wait = std::chrono::minutes(2);  // as above
+  auto backend = MakeBackend(options);
+  test::ExpectSameRun(ShortClassical(), test::Run(*backend, Shorter(kShortRun), IntelOptions()));
+  const nlohmann::json accounting = backend->AccountingJson();
+  EXPECT_GT(Counter(accounting, "missing_patch_rounds"), 0.0) << accounting.dump(1);
+  EXPECT_EQ(Counter(accounting, "worker_failures"), 0.0) << accounting.dump(1);
 }
 
 // A WorkPackage that names its map only by a base the worker does not have (it was restarted, or
