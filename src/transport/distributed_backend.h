@@ -31,15 +31,19 @@ struct StatelessOptions {
   int full_map_sample_every = 128;  // every n-th WorkPackage measures a full map (accounting)
 };
 
-struct StatefulOptions {
-  std::vector<std::string> endpoints;  // workers (tcp://HOST:PORT)
-  int local_threads = 0;               // the main robot's own share (and who rescues)
-  std::vector<int> split;  // particles per worker in endpoint order, the rest local; empty: auto
+// What the Stateful coordinator (stateful.h) decides by.
+struct StatefulPolicy {
   std::chrono::milliseconds resend_after{150};   // silent this long: resend over the control link
   std::chrono::milliseconds timeout{2000};       // silent this long: the worker is dead
-  std::chrono::milliseconds join_wait{1500};     // Start waits this long for first Pongs
   std::chrono::milliseconds ping_interval{250};  // absent and dead workers are pinged this often
-  int rebalance_interval = 8;                    // steps between "auto" split decisions
+  int rebalance_interval = 8;                    // syncs between "auto" split decisions
+  std::vector<int> split;  // particles per worker in endpoint order, the rest local; empty: auto
+  int local_threads = 0;   // the main robot's own share (and who rescues)
+};
+
+struct StatefulOptions : StatefulPolicy {
+  std::vector<std::string> endpoints;         // workers (tcp://HOST:PORT)
+  std::chrono::milliseconds join_wait{1500};  // Start waits this long for first Pongs
   // The address workers connect back to; empty: the address they see our control messages from.
   std::string advertised_host;
   DecodeLimits limits;

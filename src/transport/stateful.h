@@ -12,19 +12,11 @@
 #include <vector>
 
 #include "transport/accounting.h"
+#include "transport/distributed_backend.h"
 #include "transport/patch_sync.h"
 #include "transport/validate.h"
 
 namespace dgmap::transport {
-
-struct StatefulPolicy {
-  std::chrono::milliseconds resend_after{150};   // silent this long: resend over the control link
-  std::chrono::milliseconds timeout{2000};       // silent this long: the member is dead
-  std::chrono::milliseconds ping_interval{250};  // absent and dead members are pinged this often
-  int rebalance_interval = 8;                    // syncs between "auto" split decisions
-  std::vector<int> split;                        // particles per member; empty: "auto"
-  int local_threads = 0;                         // the main robot's own share (and who rescues)
-};
 
 // What the coordinator needs of the Particle Container (the back end's, or a test's).
 class ParticleStore {

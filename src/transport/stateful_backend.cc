@@ -79,9 +79,7 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
     start.set_main_host(options.advertised_host);
     start.set_broadcast_port(EndpointPort(pub.LastEndpoint()));
     start.set_reply_port(EndpointPort(pull.LastEndpoint()));
-    const StatefulPolicy policy{options.resend_after,       options.timeout, options.ping_interval,
-                                options.rebalance_interval, options.split,   options.local_threads};
-    coordinator.emplace(static_cast<int>(controls.size()), policy, accounting,
+    coordinator.emplace(static_cast<int>(controls.size()), options, accounting,
                         static_cast<ParticleStore&>(*this), start);
     for (std::size_t m = 0; m < controls.size(); ++m)
       controls[m].Connect(options.endpoints[m], /*immediate=*/true);
