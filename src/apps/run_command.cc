@@ -16,6 +16,7 @@
 #include "apps/command.h"
 #include "apps/progress.h"
 #include "apps/run_pipeline.h"
+#include "io/beam_layout.h"
 
 namespace dgmap::apps {
 namespace {
@@ -35,6 +36,7 @@ struct RunArguments {
   std::optional<int> spawn_workers;
   std::string split;
   std::optional<double> carmen_fov_degrees;
+  std::string beam_layout;
   std::string odom_at_scan;
   io::LogReadOptions read;
   bool quiet = false;
@@ -65,8 +67,17 @@ void Setup(CLI::App& program) {
   run->add_option("--odom-frame", arguments->read.bag.odom_frame, "bag: odometry frame");
   run->add_option("--carmen-range-max", arguments->read.carmen.range_max, "CARMEN FLASER max range (m)");
   run->add_option("--carmen-fov", arguments->carmen_fov_degrees,
-                  "CARMEN FLASER field of view in degrees (default 180; a PARAM line wins)")
+                  "CARMEN FLASER field of view in degrees when the log has no PARAM line for it "
+                  "(default: a 180° scanner's beams, by their count)")
       ->check(CLI::Range(1.0, 360.0));
+  run->add_option("--beam-layout", arguments->beam_layout,
+                  "replace every scan's beam layout (a bag's LaserScan angles, a PARAM line): "
+                  "half-circle (a 180° scanner's beams by their count: odd n from -90° to +90°, "
+                  "even n centred at 180°/n) or a field of view in degrees, both ends included")
+      ->check([](const std::string& value) {
+        return io::ParseBeamLayout(value) ? std::string()
+                                          : "expected half-circle or degrees in (0, 360], not '" + value + "'";
+      });
   run->add_option("--odom-at-scan", arguments->odom_at_scan,
                   "odometry of a scan: interpolated (default) at its stamp, or the previous sample "
                   "(for logs whose stamps come in bursts; CARMEN: from the ODOM lines)")
@@ -79,6 +90,9 @@ void Setup(CLI::App& program) {
     request.read = arguments->read;
     if (arguments->carmen_fov_degrees)
       request.read.carmen.fov = *arguments->carmen_fov_degrees * std::numbers::pi / 180.0;
+    if (!arguments->beam_layout.empty()) {
+      request.read.carmen.layout = request.read.bag.layout = io::ParseBeamLayout(arguments->beam_layout);
+    }
     if (arguments->odom_at_scan == "previous") {
       request.read.bag.odometry_at_scan = io::OdometryAtScan::kPrevious;
       request.read.carmen.odometry_at_scan = io::OdometryAtScan::kPrevious;

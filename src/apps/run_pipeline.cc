@@ -90,6 +90,8 @@ RunSummary RunSlam(const RunRequest& request) {
   std::uint64_t resamplings = 0, evaluations = 0;
   nlohmann::json odometry_jumps = nlohmann::json::array();
   std::uint64_t implausible_ranges = 0;
+  double log_likelihood_sum = 0.0;  // over the matched scans' mean_log_likelihood
+  std::uint64_t matched_scans = 0;
   double slam_seconds = 0.0;
   Progress progress(request.progress, log.frames.size());
   {
@@ -116,6 +118,10 @@ RunSummary RunSlam(const RunRequest& request) {
         processed_stamps.push_back(log.frames[i].scan.stamp);
         resamplings += outcome.resampled ? 1 : 0;
         evaluations += static_cast<std::uint64_t>(outcome.score_evaluations);
+        if (session.filter().processed_scans() > 1) {  // the first scan is only registered
+          log_likelihood_sum += outcome.mean_log_likelihood;
+          ++matched_scans;
+        }
       }
       progress.Update(i + 1, session.filter().processed_scans());
     }
@@ -162,6 +168,10 @@ RunSummary RunSlam(const RunRequest& request) {
   stats["interrupted"] = summary.interrupted;
   stats["resamplings"] = resamplings;
   stats["score_evaluations"] = evaluations;
+  // Mean over the matched scans and their particles: higher when the scans fit the maps better, so
+  // a user can compare beam layouts or mounts without ground truth (docs/ACCURACY-ANALYSIS.md).
+  stats["mean_log_likelihood"] =
+      matched_scans > 0 ? log_likelihood_sum / static_cast<double>(matched_scans) : 0.0;
   stats["time"] = {{"read_seconds", Seconds(read_done - start)},
                    {"slam_seconds", slam_seconds},
                    {"write_seconds", Seconds(write_done - slam_done)},

@@ -6,6 +6,7 @@
 
 #include <fstream>
 #include <iterator>
+#include <numbers>
 #include <nlohmann/json.hpp>
 
 #include "config/parameters.h"
@@ -135,6 +136,24 @@ TEST(RunSlam, TrajectoryHasOnePosePerScanWithMicrosecondStamps) {
   EXPECT_NEAR(processed[0].get<double>(), 976052857.337530, 1e-6);
   for (std::size_t i = 1; i < processed.size(); ++i)
     EXPECT_LT(processed[i - 1].get<double>(), processed[i].get<double>());
+}
+
+// Decision 2 of issue 15: the mean observation log-likelihood in stats.json tells which beam
+// layout fits a log, without ground truth. ACES' 180 FLASER beams fit better as a 180° scanner
+// without its last reading (HalfCircleLayout, the default) than spread over 180° inclusive.
+TEST(RunSlam, MeanLogLikelihoodPrefersTheHalfCircleLayoutOnAces) {
+  RunRequest centred = Request("aces", "aces.derived.clf.gz", "ll_centred");
+  centred.max_scans = 2500;
+  centred.relations.clear();
+  RunRequest spread = centred;
+  spread.out = Scratch("ll_spread");
+  spread.read.carmen.fov = std::numbers::pi;
+  RunSlam(centred);
+  RunSlam(spread);
+  const double centred_ll = ReadStats(centred.out)["mean_log_likelihood"].get<double>();
+  const double spread_ll = ReadStats(spread.out)["mean_log_likelihood"].get<double>();
+  EXPECT_LT(centred_ll, 0.0);
+  EXPECT_GT(centred_ll, spread_ll);
 }
 
 TEST(RunSlam, MalformedLogIsAnErrorNamingFileAndLine) {

@@ -65,7 +65,9 @@ StepOutcome ParticleFilter::ProcessScan(const geometry::SensorFrame& frame) {
     particle.log_weight += results[slot].log_likelihood;
     particle.weight_sum += results[slot].log_likelihood;
     outcome.score_evaluations += results[slot].evaluations;
+    outcome.mean_log_likelihood += results[slot].log_likelihood;
   }
+  outcome.mean_log_likelihood /= static_cast<double>(particles_.size());
 
   // 4. Normalise the weights and compute N_eff.
   NormalizeWeights();

@@ -63,6 +63,9 @@ struct StepOutcome {
   double neff = 0.0;
   int best_particle = 0;
   int score_evaluations = 0;  // summed over particles
+  // The observation log-likelihood the particles were weighted by on this scan, averaged over them
+  // (0 when the scan was not matched): how well the scans fit the maps, without ground truth.
+  double mean_log_likelihood = 0.0;
   // SlamSession: the length (m) of an odometry step it dropped as a jump before this scan, or 0.
   double odometry_jump = 0.0;
   // SlamSession: readings of this scan beyond geometry::kMaxPlausibleRange (taken as no return).

@@ -5,6 +5,7 @@ find_package(PNG REQUIRED)
 
 add_library(dgmap_io
   atomic_file.cc
+  beam_layout.cc
   carmen_reader.cc
   carmen_writer.cc
   line_reader.cc

@@ -176,6 +176,7 @@ class BagReader : public ra::MessageVisitor {
                        std::to_string(scans_.size()) + ": angle_min or angle_increment not finite");
     }
     scan.ranges = message.ranges;
+    if (options_.layout) ApplyBeamLayout(scan, *options_.layout);
     const std::string frame = FrameName(message.frame_id);
     const auto known = std::find(scan_frames_.begin(), scan_frames_.end(), frame);
     scan_frame_index_.push_back(static_cast<std::size_t>(known - scan_frames_.begin()));

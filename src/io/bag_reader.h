@@ -4,8 +4,10 @@
 // otherwise ReadBag throws InputError "built without ROS bag support".
 
 #include <filesystem>
+#include <optional>
 #include <string>
 
+#include "io/beam_layout.h"
 #include "io/log.h"
 #include "io/odometry_interpolation.h"
 #include "io/read_report.h"
@@ -21,6 +23,9 @@ struct BagOptions {
   std::string base_frame = "base_link";
   std::string odom_frame = "odom";
   OdometryAtScan odometry_at_scan = OdometryAtScan::kInterpolated;
+  // Replaces the layout (angle_min, angle_increment) every LaserScan declares: bags converted from
+  // CARMEN logs carry their converter's guess.
+  std::optional<BeamLayoutOverride> layout;
 };
 
 // Frames: every scan on scan_topic, stamped with its header stamp rounded to microseconds, in stamp

@@ -61,6 +61,9 @@ class BenchmarkDatasetTest : public ::testing::TestWithParam<DatasetPair> {
       const auto middle = std::chrono::steady_clock::now();
       CarmenOptions options;
       options.range_max = pair.bag_range_max;  // FLASER carries no range limits
+      // Nor a layout: the bags hold their converter's, 180 beams over 180°; our reader's own for
+      // 180 FLASER beams is one degree apart, centred (HalfCircleLayout).
+      options.fov = std::numbers::pi;
       loaded->carmen = ReadCarmenLog(directory / (pair.name + ".derived.clf.gz"), options);
       const auto end = std::chrono::steady_clock::now();
       loaded->bag_seconds = std::chrono::duration<double>(middle - start).count();
@@ -323,6 +326,16 @@ TEST_P(FixtureBagTest, PreviousOdometrySampleOnRequest) {
   EXPECT_EQ(log.frames[2].odometry.x, 3.0);
   EXPECT_NEAR(log.frames[1].odometry.theta, 0.2, 1e-9);
   EXPECT_EQ(report.odometry_clamped, 1u);  // the last scan is after the last sample
+}
+
+TEST_P(FixtureBagTest, BeamLayoutOverrideReplacesTheDeclaredOneBeforeMirroring) {
+  // Five beams declared −1 … +1 rad; a 180° scanner's five are −90° … +90°, then mirrored.
+  BagOptions options;
+  options.layout = BeamLayoutOverride{BeamLayoutOverride::Kind::kHalfCircle, 0.0};
+  const Log log = ReadBag(path_, options);
+  ASSERT_EQ(log.frames.size(), 3u);
+  EXPECT_NEAR(log.frames[0].scan.angle_min, std::numbers::pi / 2, 1e-6);
+  EXPECT_NEAR(log.frames[0].scan.angle_increment, -std::numbers::pi / 4, 1e-6);
 }
 
 TEST_P(FixtureBagTest, TiltedLaserIsRejectedAndAnUnknownFrameSitsAtTheOrigin) {

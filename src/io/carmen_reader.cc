@@ -5,6 +5,7 @@
 #include <charconv>
 #include <cmath>
 #include <cstddef>
+#include <numbers>
 #include <span>
 #include <sstream>
 #include <string_view>
@@ -55,7 +56,7 @@ constexpr std::size_t kOdomFields = 10;  // including the message name
 
 // One laser's settings as far as the PARAM lines read so far tell them.
 struct LaserSettings {
-  double fov = std::numbers::pi;
+  std::optional<double> fov;  // unset: HalfCircleLayout
   std::optional<double> angle_min;
   double range_max = 0.0;
   Pose2 mount;
@@ -424,8 +425,10 @@ class CarmenParser {
       first_range = 2;
       trailing = kFlaserTrailingFields;
       fields.ExpectSize(first_range + beams + trailing, {message, "num_readings"}, 1);
-      scan.angle_min = settings.angle_min.value_or(-settings.fov / 2.0);
-      scan.angle_increment = beams > 1 ? settings.fov / static_cast<double>(beams - 1) : 0.0;
+      const BeamAngles angles =
+          settings.fov ? FieldOfViewLayout(beams, *settings.fov) : HalfCircleLayout(beams);
+      scan.angle_min = settings.angle_min.value_or(angles.angle_min);
+      scan.angle_increment = angles.angle_increment;
       scan.range_max = settings.range_max;
       scan.mount = settings.mount;
     } else {
@@ -493,6 +496,7 @@ class CarmenParser {
     }
     scan.stamp = fields.Finite(stamp_index, {message, "ipc_timestamp"});
     fields.Finite(stamp_index + 2, {message, "logger_timestamp"});
+    if (options_.layout) ApplyBeamLayout(scan, *options_.layout);
     return parsed;
   }
 

@@ -16,10 +16,10 @@
 // A PARAM line applies to the lines after it (CARMEN's logger writes them at the top).
 
 #include <filesystem>
-#include <numbers>
 #include <optional>
 #include <string>
 
+#include "io/beam_layout.h"
 #include "io/log.h"
 #include "io/odometry_interpolation.h"
 #include "io/read_report.h"
@@ -27,10 +27,15 @@
 namespace dgmap::io {
 
 struct CarmenOptions {
-  // FLASER/RLASER lines carry no beam layout. Their n beams are spread evenly from angle_min to
-  // angle_min + fov inclusive (increment fov / (n - 1)), the layout of the benchmark bags.
-  double fov = std::numbers::pi;    // radians; PARAM robot_front_laser_fov overrides
-  std::optional<double> angle_min;  // radians; unset: -fov / 2
+  // FLASER/RLASER lines carry no beam layout. Unset, their n beams are those of a 180° scanner
+  // (HalfCircleLayout: odd n from −90° to +90° inclusive, even n centred at steps of π/n). A field
+  // of view (here or from PARAM robot_front_laser_fov, which wins) spreads them evenly over it,
+  // both ends included (increment fov / (n - 1)).
+  std::optional<double> fov;        // radians
+  std::optional<double> angle_min;  // radians; unset: centred
+  // Replaces every laser line's layout, the one a PARAM or ROBOTLASER/RAWLASER line declares
+  // included (`dgmap run --beam-layout`).
+  std::optional<BeamLayoutOverride> layout;
   // CARMEN has no minimum range; FLASER/RLASER have no maximum (PARAM robot_*_laser_max overrides;
   // ROBOTLASER and RAWLASER lines carry their own).
   double range_min = 0.0;

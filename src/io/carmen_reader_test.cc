@@ -78,6 +78,55 @@ TEST(ReadCarmenLog, FlaserDefaultLayoutSpansMinus90ToPlus90Inclusive) {
   EXPECT_TRUE(log.odometry.empty());
 }
 
+TEST(ReadCarmenLog, FlaserWithAnEvenBeamCountIsAHalfCircleScannerWithoutItsLastBeam) {
+  ScratchDirectory directory;
+  const auto path = directory / "log.clf";
+  WriteFile(path, Flaser(180, 1.0) + Flaser(360, 2.0));
+  const Log log = ReadCarmenLog(path);
+  // 180 beams: one degree apart, centred, −89.5° … +89.5°.
+  const geometry::LaserScan& sick = log.frames[0].scan;
+  EXPECT_DOUBLE_EQ(sick.angle_increment, kPi / 180);
+  EXPECT_DOUBLE_EQ(sick.angle_min, -kPi / 2 + kPi / 360);
+  EXPECT_NEAR(sick.beam_angle(179), kPi / 2 - kPi / 360, 1e-12);
+  // 360 beams: half a degree apart, −89.75° … +89.75°.
+  const geometry::LaserScan& fine = log.frames[1].scan;
+  EXPECT_DOUBLE_EQ(fine.angle_increment, kPi / 360);
+  EXPECT_NEAR(fine.beam_angle(0) + fine.beam_angle(359), 0.0, 1e-12);
+  EXPECT_NEAR(fine.beam_angle(0), -kPi / 2 + kPi / 720, 1e-12);
+}
+
+TEST(ReadCarmenLog, BeamLayoutOverrideReplacesParamAndDeclaredLayouts) {
+  ScratchDirectory directory;
+  const auto path = directory / "log.clf";
+  WriteFile(path, "PARAM robot_front_laser_fov 100 0 host 0\n" + Flaser(180, 1.0));
+  CarmenOptions options;
+  options.layout = BeamLayoutOverride{BeamLayoutOverride::Kind::kHalfCircle, 0.0};
+  const geometry::LaserScan half = ReadCarmenLog(path, options).frames[0].scan;
+  EXPECT_DOUBLE_EQ(half.angle_increment, kPi / 180);
+  EXPECT_NEAR(half.angle_min, -kPi / 2 + kPi / 360, 1e-12);
+  options.layout = ParseBeamLayout("179");
+  ASSERT_TRUE(options.layout.has_value());
+  const geometry::LaserScan fov = ReadCarmenLog(path, options).frames[0].scan;
+  EXPECT_NEAR(fov.angle_increment, kPi / 180, 1e-15);
+  EXPECT_NEAR(fov.angle_min, -179.0 / 360.0 * kPi, 1e-12);
+  EXPECT_FALSE(ParseBeamLayout("0").has_value());
+  EXPECT_FALSE(ParseBeamLayout("400").has_value());
+  EXPECT_FALSE(ParseBeamLayout("180x").has_value());
+  EXPECT_FALSE(ParseBeamLayout("half").has_value());
+}
+
+TEST(ApplyBeamLayout, KeepsTheDirectionAndTheMiddleBeam) {
+  // A clockwise, rear-facing scanner declared over 180° becomes a clockwise rear-facing one.
+  geometry::LaserScan scan;
+  scan.ranges.assign(180, 1.0f);
+  scan.angle_min = kPi + kPi / 2;
+  scan.angle_increment = -kPi / 179;
+  ApplyBeamLayout(scan, {BeamLayoutOverride::Kind::kHalfCircle, 0.0});
+  EXPECT_DOUBLE_EQ(scan.angle_increment, -kPi / 180);
+  EXPECT_NEAR(scan.beam_angle(0), kPi + kPi / 2 - kPi / 360, 1e-12);
+  EXPECT_NEAR(scan.beam_angle(179), kPi - kPi / 2 + kPi / 360, 1e-12);
+}
+
 TEST(ReadCarmenLog, OptionsOverrideTheFlaserLayout) {
   ScratchDirectory directory;
   const auto path = directory / "log.clf";

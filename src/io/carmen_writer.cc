@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "io/atomic_file.h"
+#include "io/beam_layout.h"
 
 namespace dgmap::io {
 namespace {
@@ -107,6 +108,18 @@ std::optional<FlaserLayout> SharedFlaserLayout(const Log& log) {
   return layout;
 }
 
+// Whether the reader's layout for FLASER lines without a field of view (HalfCircleLayout) gives
+// every frame this field of view: then no PARAM line needs to say it.
+bool FitsHalfCircle(const Log& log, double fov) {
+  for (const geometry::SensorFrame& frame : log.frames) {
+    const std::size_t beams = frame.scan.beam_count();
+    if (beams < 2) continue;
+    const BeamAngles rule = HalfCircleLayout(beams);
+    if (std::abs(rule.angle_increment * static_cast<double>(beams - 1) - fov) > 1e-12) return false;
+  }
+  return true;
+}
+
 void AppendParam(std::string& out, std::string_view name, double value, double stamp) {
   out += "PARAM ";
   out += name;
@@ -170,7 +183,7 @@ void WriteLog(const std::filesystem::path& path, const Log& log,
   text += '\n';
   if (flaser && !log.frames.empty()) {
     AppendParam(text, "robot_front_laser_max", flaser->range_max, first_stamp);
-    if (std::abs(flaser->fov - std::numbers::pi) > 1e-12) {
+    if (!FitsHalfCircle(log, flaser->fov)) {
       AppendParam(text, "robot_front_laser_fov", flaser->fov * 180.0 / std::numbers::pi,
                   first_stamp);
     }

@@ -5,9 +5,9 @@
 // per frame, interleaved by stamp. If every frame has a FLASER layout (beams spread evenly and
 // symmetrically, endpoints inclusive, one field of view and one range_max for the whole log, laser
 // at the robot origin), the laser lines are FLASER and PARAM robot_front_laser_max (and
-// robot_front_laser_fov when not 180°) carry range_max and the field of view; otherwise all are
-// ROBOTLASER1, which carries layout, range_max and mount per line. Lines are never mixed, because a
-// reader takes one laser message type.
+// robot_front_laser_fov unless the reader's layout without one, HalfCircleLayout, gives it) carry
+// range_max and the field of view; otherwise all are ROBOTLASER1, which carries layout, range_max
+// and mount per line. Lines are never mixed, because a reader takes one laser message type.
 //
 // Numbers: poses and stamps with 6 decimals (CARMEN's own precision); ranges and beam angles in the
 // shortest decimal form that reads back to the same float/double, so a round trip is lossless

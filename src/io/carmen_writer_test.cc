@@ -19,6 +19,7 @@ namespace {
 using ::testing::HasSubstr;
 using testing::ReadFile;
 using testing::ScratchDirectory;
+using ::testing::Not;
 using ::testing::StartsWith;
 
 constexpr double kPi = std::numbers::pi;
@@ -100,6 +101,20 @@ TEST(WriteCarmenLog, FlaserRoundTripIsLossless) {
   }
   EXPECT_EQ(flaser, 4u);
   EXPECT_EQ(odom, 9u);
+}
+
+TEST(WriteCarmenLog, FieldOfViewParamOnlyWhenTheReaderWouldNotGiveTheLayout) {
+  ScratchDirectory directory;
+  // 180 beams one degree apart, centred: what the reader gives 180 FLASER beams without a PARAM.
+  const Log centred = MakeLog(180, -kPi / 2 + kPi / 360, kPi / 180);
+  WriteCarmenLog(directory / "centred.clf", centred);
+  EXPECT_THAT(ReadFile(directory / "centred.clf"), Not(HasSubstr("robot_front_laser_fov")));
+  ExpectSameFrames(centred, ReadCarmenLog(directory / "centred.clf"));
+  // 180 beams over 180° (a converted bag's layout) need the PARAM line to read back as written.
+  const Log spread = MakeLog(180, -kPi / 2, kPi / 179);
+  WriteCarmenLog(directory / "spread.clf", spread);
+  EXPECT_THAT(ReadFile(directory / "spread.clf"), HasSubstr("PARAM robot_front_laser_fov 180 "));
+  ExpectSameFrames(spread, ReadCarmenLog(directory / "spread.clf"));
 }
 
 TEST(WriteCarmenLog, OtherFieldOfViewAndRangeGoIntoParamLines) {

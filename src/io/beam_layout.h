@@ -1,0 +1,45 @@
+#pragma once
+// Beam layouts of scans whose log does not say (CARMEN FLASER lines), and the override a user gives
+// when a log says wrong (bags converted from CARMEN carry the converter's guess).
+
+#include <cstddef>
+#include <optional>
+#include <string>
+
+#include "geometry/laser_scan.h"
+
+namespace dgmap::io {
+
+struct BeamAngles {
+  double angle_min = 0.0;
+  double angle_increment = 0.0;
+};
+
+// A 180° scanner (SICK LMS at 1° or 0.5°) with n beams: odd n spreads them from −90° to +90°
+// inclusive, step π/(n−1); even n is the same scanner with its last reading dropped, step π/n,
+// centred (−90° + step/2 … +90° − step/2). One beam looks straight ahead.
+BeamAngles HalfCircleLayout(std::size_t beams);
+
+// n beams spread evenly over `fov` radians, both ends included, centred on the laser's x axis.
+BeamAngles FieldOfViewLayout(std::size_t beams, double fov);
+
+// What `dgmap run --beam-layout` replaces a scan's layout with.
+struct BeamLayoutOverride {
+  enum class Kind {
+    kHalfCircle,   // HalfCircleLayout by the scan's beam count
+    kFieldOfView,  // FieldOfViewLayout over `fov`
+  };
+  Kind kind = Kind::kHalfCircle;
+  double fov = 0.0;  // radians, for kFieldOfView
+
+  friend bool operator==(const BeamLayoutOverride&, const BeamLayoutOverride&) = default;
+};
+
+// Lays the scan's beams out anew, keeping the direction it turns in (the sign of its increment)
+// and the angle its middle beam looks at (a rear-facing laser stays rear-facing).
+void ApplyBeamLayout(geometry::LaserScan& scan, const BeamLayoutOverride& layout);
+
+// Parses "half-circle" or a field of view in degrees in (0, 360]; nullopt for anything else.
+std::optional<BeamLayoutOverride> ParseBeamLayout(const std::string& text);
+
+}  // namespace dgmap::io
