@@ -25,3 +25,7 @@ add_dependencies(office_accuracy_test dgmap)
 
 dgmap_test(keygen_command_test SOURCES keygen_command_test.cc LIBS dgmap_security)
 add_dependencies(keygen_command_test dgmap)
+
+# Issue 15's failure class: the corridor world with heading-drift odometry, through the program.
+dgmap_test(corridor_accuracy_test SOURCES corridor_accuracy_test.cc LIBS nlohmann_json::nlohmann_json)
+add_dependencies(corridor_accuracy_test dgmap)

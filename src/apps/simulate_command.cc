@@ -9,6 +9,7 @@
 #include <numbers>
 #include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "apps/command.h"
@@ -43,6 +44,10 @@ struct SimulateArguments {
   CLI::Option* range_noise_option = nullptr;
   CLI::Option* miss_option = nullptr;
   CLI::Option* rate_option = nullptr;
+  // The odometry: a preset, then the values given on the command line.
+  std::string odometry;  // empty: the world's
+  sim::OdometryOptions odometry_values;
+  std::vector<std::pair<CLI::Option*, double sim::OdometryOptions::*>> odometry_options;
   // Everything else goes straight into the options, whose in-class values are the defaults.
   sim::SimulationOptions options;
 };
@@ -81,15 +86,17 @@ void RunSimulate(SimulateArguments& arguments) {
   std::unique_ptr<sim::World> world;
   std::vector<geometry::Point2> tour;
   std::string world_laser = sim::LaserOptions{}.model;
+  std::string world_odometry = "default";
   if (const auto builtin = sim::FindBuiltinWorld(arguments.world)) {
     world = std::make_unique<sim::SegmentWorld>(builtin->walls);
     tour = builtin->tour;
     world_laser = builtin->laser;
+    world_odometry = builtin->odometry;
     record["world"] = builtin->name;
   } else {
     if (!std::filesystem::exists(arguments.world)) {
       throw std::invalid_argument("--world '" + arguments.world +
-                                  "' is neither a built-in world (arena, office) nor a file");
+                                  "' is neither a built-in world (arena, office, corridor) nor a file");
     }
     world = sim::ReadWorldFile(arguments.world, arguments.resolution);
     record["world"] = std::filesystem::path(arguments.world).filename().string();
@@ -107,6 +114,10 @@ void RunSimulate(SimulateArguments& arguments) {
   // 2. The sensors, then the run.
   sim::SimulationOptions& options = arguments.options;
   options.laser = ChooseLaser(arguments, world_laser);
+  options.odometry = sim::OdometryPreset(arguments.odometry.empty() ? world_odometry : arguments.odometry);
+  for (const auto& [option, member] : arguments.odometry_options) {
+    if (*option) options.odometry.*member = arguments.odometry_values.*member;
+  }
   record["options"] = sim::ToJson(options);
   const sim::SimulationResult result = sim::Simulate(*world, tour, options);
 
@@ -131,7 +142,7 @@ void SetUpSimulate(CLI::App& program) {
       "Simulate a robot run in a world: CARMEN log (and bag), exact ground truth, relations");
   command
       ->add_option("--world", a.world,
-                   "Built-in world (arena, office), polygon file or PNG/PGM image")
+                   "Built-in world (arena, office, corridor), polygon file or PNG/PGM image")
       ->required();
   command->add_option("--out", a.out, "Output directory")->required();
   command->add_option("--seed", o.seed, "Seed of every random number")->capture_default_str();
@@ -155,8 +166,9 @@ void SetUpSimulate(CLI::App& program) {
 
   command
       ->add_option("--laser", a.laser,
-                   "lms200, urg04lx or custom (default: arena urg04lx, office and files lms200)")
-      ->check(CLI::IsMember({"lms200", "urg04lx", "custom"}));
+                   "lms200, lms360, urg04lx or custom (default: arena urg04lx, corridor lms360, "
+                   "office and files lms200)")
+      ->check(CLI::IsMember({"lms200", "lms360", "urg04lx", "custom"}));
   a.fov_option = command->add_option("--fov", a.fov_degrees, "Custom laser field of view, degrees")
                      ->check(CLI::Range(0.0, 360.0));
   a.beams_option = command->add_option("--beams", a.beams, "Custom laser beam count")
@@ -190,32 +202,43 @@ void SetUpSimulate(CLI::App& program) {
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
 
-  sim::OdometryOptions& d = o.odometry;
-  command->add_option("--odometry-rate", d.rate, "Odometry messages per second")
+  command
+      ->add_option("--odometry", a.odometry,
+                   "Odometry preset: default or heading-drift (default: the world's; corridor "
+                   "heading-drift, the others default); the options below override its values")
+      ->check(CLI::IsMember({"default", "heading-drift"}));
+  sim::OdometryOptions& d = a.odometry_values;
+  const auto given = [&a](CLI::Option* option, double sim::OdometryOptions::*member) {
+    a.odometry_options.push_back({option, member});
+    return option;
+  };
+  given(command->add_option("--odometry-rate", d.rate, "Odometry messages per second"),
+        &sim::OdometryOptions::rate)
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
-  command
-      ->add_option("--translation-scale-error", d.translation_scale_error,
-                   "Odometry distance scale error (0.01: reports 1% too much)")
+  given(command->add_option("--translation-scale-error", d.translation_scale_error, "Odometry distance scale error (0.01: reports 1% too much)"),
+        &sim::OdometryOptions::translation_scale_error)
       ->capture_default_str();
-  command->add_option("--rotation-scale-error", d.rotation_scale_error, "Odometry turn scale error")
+  given(command->add_option("--rotation-scale-error", d.rotation_scale_error, "Odometry turn scale error"),
+        &sim::OdometryOptions::rotation_scale_error)
       ->capture_default_str();
-  command
-      ->add_option("--heading-bias", d.heading_bias, "Odometry heading drift, rad per metre driven")
+  given(command->add_option("--heading-bias", d.heading_bias, "Odometry heading drift, rad per metre driven"),
+        &sim::OdometryOptions::heading_bias)
       ->capture_default_str();
-  command
-      ->add_option("--translation-noise", d.translation_noise, "Odometry distance noise, m/sqrt(m)")
+  given(command->add_option("--translation-noise", d.translation_noise, "Odometry distance noise, m/sqrt(m)"),
+        &sim::OdometryOptions::translation_noise)
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
-  command->add_option("--lateral-noise", d.lateral_noise, "Odometry sideways noise, m/sqrt(m)")
+  given(command->add_option("--lateral-noise", d.lateral_noise, "Odometry sideways noise, m/sqrt(m)"),
+        &sim::OdometryOptions::lateral_noise)
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
-  command->add_option("--rotation-noise", d.rotation_noise, "Odometry turn noise, rad/sqrt(rad)")
+  given(command->add_option("--rotation-noise", d.rotation_noise, "Odometry turn noise, rad/sqrt(rad)"),
+        &sim::OdometryOptions::rotation_noise)
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
-  command
-      ->add_option("--rotation-noise-per-metre", d.rotation_noise_per_metre,
-                   "Odometry heading noise from driving, rad/sqrt(m)")
+  given(command->add_option("--rotation-noise-per-metre", d.rotation_noise_per_metre, "Odometry heading noise from driving, rad/sqrt(m)"),
+        &sim::OdometryOptions::rotation_noise_per_metre)
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
 

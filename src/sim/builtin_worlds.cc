@@ -97,7 +97,7 @@ BuiltinWorld ArenaWorld() {
                                 {9.35, 1.6}, {11.25, 2.4}, {11.55, 4.6}, {11.25, 6.8}, {9.35, 7.5},
                                 {7.45, 6.8}, centre};
   return {"arena", "the paper's 12.85 x 9.15 m arena with box obstacles", plan.Take(), Twice(lap),
-          "urg04lx"};
+          "urg04lx", "default"};
 }
 
 BuiltinWorld OfficeWorld() {
@@ -190,14 +190,66 @@ BuiltinWorld OfficeWorld() {
   const std::vector<Point2> lap{start,         {20.0, 22.75},  {1.25, 22.75}, {1.25, 7.25}, start,
                                 {20.0, 22.75}, {38.75, 22.75}, {38.75, 7.25}, start};
   return {"office", "a 40 x 30 m office floor: two loops of corridors around rooms", plan.Take(),
-          Twice(lap), "lms200"};
+          Twice(lap), "lms200", "default"};
 }
 
-std::vector<std::string> BuiltinWorldNames() { return {"arena", "office"}; }
+BuiltinWorld CorridorWorld() {
+  FloorPlan plan;
+  // Outer walls: 80 × 22 m.
+  plan.HorizontalWall(0.0, 0.0, 80.0);
+  plan.HorizontalWall(22.0, 0.0, 80.0);
+  plan.VerticalWall(0.0, 0.0, 22.0);
+  plan.VerticalWall(80.0, 0.0, 22.0);
+  // South rooms (y 0–6) and north rooms (y 16–22), 8 m wide, one door each (at the room's middle,
+  // so that the doors repeat every 8 m and look alike).
+  plan.HorizontalWall(6.0, 0.0, 80.0, {4, 12, 20, 28, 36, 44, 52, 60, 68, 76});
+  plan.HorizontalWall(16.0, 0.0, 80.0, {4, 12, 20, 28, 36, 44, 52, 60, 68, 76});
+  for (double x = 8.0; x < 80.0; x += 8.0) {
+    plan.VerticalWall(x, 0.0, 6.0);
+    plan.VerticalWall(x, 16.0, 22.0);
+  }
+  // Two 75 m corridors (y 6–8.5 and 13.5–16) along a middle block of rooms (y 8.5–13.5, x 2.5–77.5),
+  // joined at both ends (x 0–2.5 and 77.5–80): one long ring. The middle block has few doors.
+  plan.HorizontalWall(8.5, 2.5, 77.5, {25.0, 55.0});
+  plan.HorizontalWall(13.5, 2.5, 77.5, {45.0});
+  plan.VerticalWall(2.5, 8.5, 13.5);
+  plan.VerticalWall(77.5, 8.5, 13.5);
+  for (const double x : {20.0, 40.0, 60.0}) plan.VerticalWall(x, 8.5, 13.5);
+  // Little along the corridors: a pillar, a cabinet and a bench in each, far apart.
+  plan.Box(17.0, 6.0, 17.4, 6.4);
+  plan.Box(46.0, 8.1, 47.2, 8.5);
+  plan.Box(63.0, 6.0, 63.5, 6.3);
+  plan.Box(31.0, 15.6, 31.4, 16.0);
+  plan.Box(50.0, 13.5, 51.5, 13.85);
+  plan.Box(70.0, 15.6, 70.4, 16.0);
+  // A table in some rooms, seen through the doors.
+  plan.RotatedBox({12.0, 3.0}, 1.4, 0.8, 0.4);
+  plan.RotatedBox({38.5, 2.0}, 1.2, 1.0, -0.3);
+  plan.RotatedBox({60.0, 3.5}, 1.6, 0.7, 0.2);
+  plan.RotatedBox({20.0, 19.0}, 1.2, 0.8, -0.5);
+  plan.RotatedBox({54.5, 19.8}, 1.0, 1.0, 0.6);
+  plan.Box(30.0, 10.0, 31.5, 11.0);
+
+  // East along the south corridor with a look into one room, north, west along the north corridor
+  // with a look into another, south: round the ring; the lap driven twice.
+  const Point2 start{1.25, 7.25};
+  const std::vector<Point2> lap{start,         {36.0, 7.25},  {36.0, 3.0},   {36.0, 7.25},
+                                {78.75, 7.25}, {78.75, 14.75}, {52.0, 14.75}, {52.0, 19.0},
+                                {52.0, 14.75}, {1.25, 14.75},  start};
+  return {"corridor",
+          "an 80 x 22 m office floor: a ring of two 75 m corridors with rooms off them",
+          plan.Take(),
+          Twice(lap),
+          "lms360",
+          "heading-drift"};
+}
+
+std::vector<std::string> BuiltinWorldNames() { return {"arena", "office", "corridor"}; }
 
 std::optional<BuiltinWorld> FindBuiltinWorld(std::string_view name) {
   if (name == "arena") return ArenaWorld();
   if (name == "office") return OfficeWorld();
+  if (name == "corridor") return CorridorWorld();
   return std::nullopt;
 }
 

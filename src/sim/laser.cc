@@ -28,8 +28,18 @@ LaserOptions LaserPreset(std::string_view name) {
     urg.rate = 10.0;
     return urg;
   }
+  if (name == "lms360") {
+    // A SICK LMS at 0.5° as a converted CARMEN log holds it: 361 readings over 180° with the
+    // last one dropped, so 360 beams centred (−89.75° … +89.75°), 80 m, 5 scans per second.
+    LaserOptions lms;
+    lms.model = "lms360";
+    lms.beams = 360;
+    lms.angle_increment = std::numbers::pi / 360.0;
+    lms.angle_min = -0.5 * (lms.beams - 1) * lms.angle_increment;
+    return lms;
+  }
   throw std::invalid_argument("unknown laser '" + std::string(name) +
-                              "' (known: lms200, urg04lx, custom)");
+                              "' (known: lms200, lms360, urg04lx, custom)");
 }
 
 LaserOptions CustomLaser(double field_of_view, int beams, double range_max) {

@@ -29,7 +29,8 @@ struct LaserOptions {
   geometry::Pose2 mount;            // the laser in the robot's base frame
 };
 
-// "lms200" (180°, 181 beams, 80 m, 5 Hz), "urg04lx" (240°, 682 beams, 4 m, 10 Hz). Throws
+// "lms200" (180°, 181 beams, 80 m, 5 Hz), "lms360" (0.5° steps, 360 beams centred, 80 m, 5 Hz),
+// "urg04lx" (240°, 682 beams, 4 m, 10 Hz). Throws
 // std::invalid_argument for any other name.
 LaserOptions LaserPreset(std::string_view name);
 // A laser with `beams` beams spread evenly over `field_of_view` radians, both ends included

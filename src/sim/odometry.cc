@@ -2,10 +2,25 @@
 
 #include <cmath>
 #include <stdexcept>
+#include <string>
 
 #include "sim/random.h"
 
 namespace dgmap::sim {
+
+OdometryOptions OdometryPreset(std::string_view name) {
+  OdometryOptions options;
+  if (name == "default") return options;
+  if (name == "heading-drift") {
+    options.rotation_scale_error = 0.04;
+    options.heading_bias = 0.4;
+    options.rotation_noise = 0.05;
+    options.rotation_noise_per_metre = 0.03;
+    return options;
+  }
+  throw std::invalid_argument("unknown odometry '" + std::string(name) +
+                              "' (known: default, heading-drift)");
+}
 
 OdometryModel::OdometryModel(const OdometryOptions& options, std::uint64_t seed)
     : options_(options), seed_(seed) {

@@ -4,6 +4,7 @@
 // motion. Integrated, it drifts without bound, as real odometry does.
 
 #include <cstdint>
+#include <string_view>
 
 #include "geometry/pose.h"
 
@@ -24,6 +25,13 @@ struct OdometryOptions {
   double rotation_noise_per_metre = 0.01;  // rad/√m from driving
   double rate = 20.0;                      // odometry messages per second in the log
 };
+
+// "default": the values above. "heading-drift": an odometry whose heading goes far off, as on a
+// robot with a mis-set gyro or slipping wheels: 0.4 rad (23°) of heading drift per metre driven,
+// twice the turn scale error, more heading noise. Between two filter updates (1 m) its heading
+// is then further off than the scan matcher's hill climbing pulls back, which a particle filter
+// fed with it does not survive. Throws std::invalid_argument for any other name.
+OdometryOptions OdometryPreset(std::string_view name);
 
 class OdometryModel {
  public:

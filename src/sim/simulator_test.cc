@@ -11,6 +11,7 @@
 #include <iterator>
 #include <map>
 #include <numbers>
+#include <stdexcept>
 #include <string>
 
 #include "eval/metric.h"
@@ -18,6 +19,8 @@
 #include "io/log_reader.h"
 #include "sim/bag_writer.h"
 #include "sim/builtin_worlds.h"
+#include "sim/laser.h"
+#include "sim/odometry.h"
 #include "sim/output.h"
 
 namespace dgmap::sim {
@@ -104,6 +107,16 @@ TEST(SimulatorTest, BuiltinToursKeepClearOfWallsAndObstacles) {
     // Room for a robot of 0.3 m radius and some.
     EXPECT_GT(nearest, 0.4) << name;
   }
+}
+
+TEST(SimulatorTest, OdometryPresetsAndTheCorridorWorldsDefault) {
+  EXPECT_EQ(OdometryPreset("default").heading_bias, OdometryOptions{}.heading_bias);
+  const OdometryOptions drift = OdometryPreset("heading-drift");
+  EXPECT_GT(drift.heading_bias, 10.0 * std::abs(OdometryOptions{}.heading_bias) + 0.1);
+  EXPECT_THROW(OdometryPreset("bad"), std::invalid_argument);
+  const BuiltinWorld corridor = *FindBuiltinWorld("corridor");
+  EXPECT_EQ(corridor.odometry, "heading-drift");
+  EXPECT_EQ(LaserPreset(corridor.laser).beams, 360);
 }
 
 TEST(SimulatorTest, RawOdometryDriftsFarFromTheGroundTruthRelations) {

@@ -1,0 +1,67 @@
+// Issue 15's failure class in the simulator: the corridor world (a ring of two 75 m corridors whose
+// doors repeat every 8 m) driven with an odometry whose heading drifts strongly (0.4 rad per metre,
+// the `heading-drift` preset). At default parameters and N = 30 the filter does not survive it: a
+// wing of the map turns, the loop does not close, the error is metres instead of centimetres.
+
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "testing/paths.h"
+
+namespace dgmap {
+namespace {
+
+void Shell(const std::string& command) { ASSERT_EQ(std::system(command.c_str()), 0) << command; }
+
+std::string Dgmap() { return (testing::BinaryDir() / "dgmap").string(); }
+
+// The simulated log, once for every test of the suite.
+class CorridorAccuracyTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    work_ = std::filesystem::temp_directory_path() / ("dgmap_corridor_accuracy_" + std::to_string(::getpid()));
+    std::filesystem::remove_all(work_);
+    Shell(Dgmap() + " simulate --world corridor --seed 1 --out '" + (work_ / "sim").string() + "' >/dev/null");
+  }
+  static void TearDownTestSuite() { std::filesystem::remove_all(work_); }
+
+  // `dgmap run` on the simulated log at N = 30 with `extra` arguments: the mean absolute
+  // translational relation error (m) and rotational one (degrees).
+  static std::pair<double, double> Run(const std::string& name, const std::string& extra) {
+    const std::filesystem::path out = work_ / name;
+    const std::filesystem::path sim = work_ / "sim";
+    const std::string command = Dgmap() + " run '" + (sim / "log.clf").string() + "' --out '" + out.string() +
+                                "' --particles 30 --relations '" + (sim / "relations").string() + "' --quiet " +
+                                extra;
+    if (std::system(command.c_str()) != 0) {
+      ADD_FAILURE() << command;
+      return {0.0, 0.0};
+    }
+    const nlohmann::json stats = nlohmann::json::parse(std::ifstream(out / "stats.json"));
+    const nlohmann::json& evaluation = stats.at("evaluation");
+    return {evaluation.at("trans_abs").at("mean").get<double>(),
+            evaluation.at("rot_abs_deg").at("mean").get<double>()};
+  }
+
+  static inline std::filesystem::path work_;
+};
+
+TEST_F(CorridorAccuracyTest, DefaultsFailWithHeadingDriftOdometry) {
+  const auto [translation, rotation] = Run("defaults", "");
+  std::printf("corridor, N = 30, defaults: %.4f m, %.2f deg\n", translation, rotation);
+  // Measured 2.46 m / 16.2° (2.19 m with interpolated poses between updates); the office is at
+  // 0.013 m.
+  EXPECT_GT(translation, 0.5);
+  EXPECT_GT(rotation, 2.0);
+}
+
+}  // namespace
+}  // namespace dgmap
