@@ -1,7 +1,8 @@
 // Issue 15's failure class in the simulator: the corridor world (a ring of two 75 m corridors whose
 // doors repeat every 8 m) driven with an odometry whose heading drifts strongly (0.4 rad per metre,
 // the `heading-drift` preset). At default parameters and N = 30 the filter does not survive it: a
-// wing of the map turns, the loop does not close, the error is metres instead of centimetres.
+// wing of the map turns, the loop does not close, the error is metres instead of centimetres. The
+// laser-odometry front end holds.
 
 #include <gtest/gtest.h>
 #include <unistd.h>
@@ -61,6 +62,17 @@ TEST_F(CorridorAccuracyTest, DefaultsFailWithHeadingDriftOdometry) {
   // 0.013 m.
   EXPECT_GT(translation, 0.5);
   EXPECT_GT(rotation, 2.0);
+}
+
+// The laser-odometry front end (laser_odometry=true) holds where the defaults fail: the scans,
+// matched against a local map of the recent ones, keep the heading the wheels lose.
+TEST_F(CorridorAccuracyTest, LaserOdometryHolds) {
+  // Measured 0.0197 m / 0.09° with matched poses between updates, 0.0208 m with interpolated ones.
+  const auto [translation, rotation] =
+      Run("laser_odometry", "--set laser_odometry=true --set trajectory_between_updates=matched");
+  std::printf("corridor, N = 30, laser_odometry: %.4f m, %.2f deg\n", translation, rotation);
+  EXPECT_LE(translation, 0.02);
+  EXPECT_LE(rotation, 1.0);
 }
 
 }  // namespace

@@ -124,6 +124,7 @@ const std::vector<Entry>& Entries() {
       Real("minimumScore", [](Parameters& p) -> double& { return p.slam.matcher.minimumScore; }),
       Flag("freeCellCheck", [](Parameters& p) -> bool& { return p.slam.matcher.freeCellCheck; }),
       Flag("improved_proposal", [](Parameters& p) -> bool& { return p.slam.matcher.improved_proposal; }),
+      Flag("laser_odometry", [](Parameters& p) -> bool& { return p.slam.laser_odometry.enabled; }),
       Real("llsamplerange", [](Parameters& p) -> double& { return p.slam.matcher.llsamplerange; }, 0.0),
       Real("llsamplestep", [](Parameters& p) -> double& { return p.slam.matcher.llsamplestep; }, 1e-9),
       Real("lasamplerange", [](Parameters& p) -> double& { return p.slam.matcher.lasamplerange; }, 0.0),

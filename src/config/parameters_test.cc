@@ -45,6 +45,7 @@ TEST(Parameters, DefaultsAreSlamGmappings) {
   EXPECT_EQ(p.slam.matcher.llsamplerange, 0.01);
   EXPECT_EQ(p.slam.matcher.lasamplerange, 0.005);
   EXPECT_FALSE(p.slam.matcher.improved_proposal);
+  EXPECT_FALSE(p.slam.laser_odometry.enabled);
   EXPECT_EQ(p.slam.trajectory.between_updates, filter::BetweenUpdates::kOdometry);
 }
 
@@ -58,6 +59,9 @@ TEST(Parameters, SetByName) {
   EXPECT_EQ(p.slam.motion.srt, 0.3);
   EXPECT_EQ(p.distributed.workers, (std::vector<std::string>{"tcp://127.0.0.1:5555", "tcp://127.0.0.1:5556"}));
   EXPECT_TRUE(p.slam.matcher.improved_proposal);
+  SetParameter(p, "laser_odometry", "true", "test");
+  EXPECT_TRUE(p.slam.laser_odometry.enabled);
+  EXPECT_EQ(ToJson(p)["laser_odometry"], true);
   SetParameter(p, "trajectory_between_updates", "matched", "test");
   EXPECT_EQ(p.slam.trajectory.between_updates, filter::BetweenUpdates::kMatched);
   EXPECT_EQ(ToJson(p)["trajectory_between_updates"], "matched");

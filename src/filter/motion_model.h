@@ -2,9 +2,12 @@
 // GMapping's odometry motion model: Gaussian noise on the odometry increment with standard
 // deviations linear in the increment.
 
+#include <algorithm>
 #include <array>
+#include <cmath>
 
 #include "geometry/pose.h"
+#include "matching/pose_gaussian.h"
 
 namespace dgmap::filter {
 
@@ -39,6 +42,37 @@ inline geometry::Pose2 SampleMotion(const geometry::Pose2& pose, const geometry:
   const geometry::Pose2 noisy{delta.x + sigma[0] * z[0], delta.y + sigma[1] * z[1],
                               delta.theta + sigma[2] * z[2]};
   return geometry::Compose(pose, noisy);
+}
+
+// The lower-triangular L with L Lᵀ = covariance (a zero row where the covariance is singular).
+inline matching::Matrix3 CholeskyFactor(const matching::Matrix3& covariance) {
+  matching::Matrix3 l{};
+  for (int a = 0; a < 3; ++a) {
+    for (int b = 0; b <= a; ++b) {
+      double sum = covariance[a][b];
+      for (int k = 0; k < b; ++k) sum -= l[a][k] * l[b][k];
+      if (a == b) {
+        l[a][b] = std::sqrt(std::max(sum, 0.0));
+      } else {
+        l[a][b] = l[b][b] > 0.0 ? sum / l[b][b] : 0.0;
+      }
+    }
+  }
+  return l;
+}
+
+// As above with correlated noise: the increment perturbed by factor · z, `factor` the Cholesky
+// factor of the increment's covariance in the previous odometry frame.
+inline geometry::Pose2 SampleCorrelatedMotion(const geometry::Pose2& pose,
+                                              const geometry::Pose2& odometry_before,
+                                              const geometry::Pose2& odometry_now,
+                                              const matching::Matrix3& factor,
+                                              const std::array<double, 3>& z) {
+  const geometry::Pose2 delta = geometry::Relative(odometry_before, odometry_now);
+  double noise[3] = {0.0, 0.0, 0.0};
+  for (int a = 0; a < 3; ++a)
+    for (int k = 0; k <= a; ++k) noise[a] += factor[a][k] * z[static_cast<std::size_t>(k)];
+  return geometry::Compose(pose, {delta.x + noise[0], delta.y + noise[1], delta.theta + noise[2]});
 }
 
 }  // namespace dgmap::filter

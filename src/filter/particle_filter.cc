@@ -24,17 +24,22 @@ bool ParticleFilter::ShouldProcess(double stamp) const {
          (o.temporalUpdate >= 0.0 && stamp - last_update_stamp_ > o.temporalUpdate);
 }
 
-StepOutcome ParticleFilter::ProcessScan(const geometry::SensorFrame& frame) {
+StepOutcome ParticleFilter::ProcessScan(const geometry::SensorFrame& frame,
+                                        const std::optional<matching::Matrix3>& motion_covariance) {
   const std::uint64_t frame_index = frames_seen_++;
   StepOutcome outcome;
 
   // 1. Predict: move every particle by the motion model, on every scan.
   const Pose2 odometry_before = last_odometry_.value_or(frame.odometry);
+  const std::optional<matching::Matrix3> factor =
+      motion_covariance ? std::optional(CholeskyFactor(*motion_covariance)) : std::nullopt;
   for (std::size_t slot = 0; slot < particles_.size(); ++slot) {
     const std::array<double, 3> z = {random_.Gaussian(RandomStream::kMotion, frame_index, slot, 0),
                                      random_.Gaussian(RandomStream::kMotion, frame_index, slot, 1),
                                      random_.Gaussian(RandomStream::kMotion, frame_index, slot, 2)};
-    particles_[slot].pose = SampleMotion(particles_[slot].pose, odometry_before, frame.odometry, options_.motion, z);
+    particles_[slot].pose =
+        factor ? SampleCorrelatedMotion(particles_[slot].pose, odometry_before, frame.odometry, *factor, z)
+               : SampleMotion(particles_[slot].pose, odometry_before, frame.odometry, options_.motion, z);
   }
   linear_distance_ += std::hypot(frame.odometry.x - odometry_before.x, frame.odometry.y - odometry_before.y);
   angular_distance_ += std::abs(geometry::NormalizeAngle(frame.odometry.theta - odometry_before.theta));

@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "filter/counter_random.h"
+#include "filter/laser_odometry.h"
 #include "filter/matching_backend.h"
 #include "filter/motion_model.h"
 #include "filter/trajectory_tree.h"
@@ -48,6 +49,7 @@ struct SlamOptions {
   matching::MatcherOptions matcher;
   grid::GridOptions grid;
   TrajectoryOptions trajectory;
+  LaserOdometryOptions laser_odometry;
 };
 
 struct Particle {
@@ -76,8 +78,11 @@ class ParticleFilter {
  public:
   ParticleFilter(const SlamOptions& options, MatchingBackend& backend);
 
-  // Steps 1–6 for one scan (see the .cc). Frames must come in stamp order.
-  StepOutcome ProcessScan(const geometry::SensorFrame& frame);
+  // Steps 1–6 for one scan (see the .cc). Frames must come in stamp order. `motion_covariance`,
+  // when given, replaces the motion model's noise for this frame's odometry increment (a
+  // covariance in the previous odometry pose's frame: the laser-odometry front end's).
+  StepOutcome ProcessScan(const geometry::SensorFrame& frame,
+                          const std::optional<matching::Matrix3>& motion_covariance = std::nullopt);
 
   const std::vector<Particle>& particles() const { return particles_; }
   const std::vector<double>& normalized_weights() const { return weights_; }

@@ -8,7 +8,10 @@
 
 namespace dgmap::filter {
 
-SlamSession::SlamSession(const SlamOptions& options, MatchingBackend& backend) : filter_(options, backend) {}
+SlamSession::SlamSession(const SlamOptions& options, MatchingBackend& backend) : filter_(options, backend) {
+  if (options.laser_odometry.enabled)
+    laser_odometry_.emplace(options.laser_odometry, options.motion, options.matcher, options.grid);
+}
 
 StepOutcome SlamSession::Add(const geometry::SensorFrame& input) {
   // The odometry the filter and the outputs see: the input's, re-anchored after every jump.
@@ -18,8 +21,16 @@ StepOutcome SlamSession::Add(const geometry::SensorFrame& input) {
     reanchored.emplace(input);
     reanchored->odometry = odometry.pose;
   }
+  std::optional<matching::Matrix3> motion_covariance;
+  if (laser_odometry_) {
+    // The filter takes the front end's pose as its odometry, with the front end's noise.
+    const LaserOdometryStep step = laser_odometry_->Add(reanchored ? *reanchored : input);
+    if (!reanchored) reanchored.emplace(input);
+    reanchored->odometry = step.pose;
+    motion_covariance = step.increment_covariance;
+  }
   const geometry::SensorFrame& frame = reanchored ? *reanchored : input;
-  StepOutcome outcome = filter_.ProcessScan(frame);
+  StepOutcome outcome = filter_.ProcessScan(frame, motion_covariance);
   outcome.odometry_jump = odometry.jump;
   outcome.implausible_ranges = frame.scan.implausible_count();
   stamps_.push_back(frame.scan.stamp);
@@ -42,12 +53,12 @@ SlamSession::Reanchoring SlamSession::Reanchor(const geometry::Pose2& raw) {
     if (!(step <= kOdometryJumpLimit)) {
       // From here on offset ⊕ raw continues from the last frame's pose, as if it had not moved.
       // This frame gets that pose exactly (offset ⊕ raw would round at a raw value like 1e308).
-      odometry_offset_ = geometry::Compose(odometry_.back(), geometry::Inverse(raw));
-      return {odometry_.back(), step};
+      odometry_offset_ = geometry::Compose(*last_reanchored_, geometry::Inverse(raw));
+      return {*last_reanchored_, step};
     }
   }
-  if (odometry_offset_ == geometry::Pose2{}) return {raw, 0.0};
-  return {geometry::Compose(odometry_offset_, raw), 0.0};
+  last_reanchored_ = odometry_offset_ == geometry::Pose2{} ? raw : geometry::Compose(odometry_offset_, raw);
+  return {*last_reanchored_, 0.0};
 }
 
 std::string SlamSession::OdometryJumpWarning(double metres, double stamp) {

@@ -65,9 +65,12 @@ class SlamSession {
   Reanchoring Reanchor(const geometry::Pose2& raw);
 
   ParticleFilter filter_;
+  std::optional<LaserOdometry> laser_odometry_;  // when options.laser_odometry.enabled
   std::optional<geometry::Pose2> last_raw_odometry_;
   geometry::Pose2 odometry_offset_;  // identity until the first jump
+  std::optional<geometry::Pose2> last_reanchored_;  // the previous frame's re-anchored odometry
   std::vector<double> stamps_;
+  // The odometry the filter took: the input's (re-anchored), or the laser odometry's.
   std::vector<geometry::Pose2> odometry_;
   std::vector<geometry::LaserScan> processed_scans_;  // in processing order
   std::vector<std::uint64_t> processed_frames_;

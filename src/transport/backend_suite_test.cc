@@ -125,6 +125,17 @@ TEST_P(BackendSuite, SameAsClassicalWithImprovedProposal) {
   test::ExpectSameRun(expected, test::Run(*backend, frames, options));
 }
 
+TEST_P(BackendSuite, SameAsClassicalWithLaserOdometry) {
+  // The laser-odometry front end runs on the main robot before the filter.
+  const auto frames = dgmap::testing::RoomTour(80);
+  filter::SlamOptions options = RoomOptions(7, false);
+  options.laser_odometry.enabled = true;
+  filter::InProcessBackend reference_backend;
+  const test::RunRecord expected = test::Run(reference_backend, frames, options);
+  auto backend = GetParam().make({});
+  test::ExpectSameRun(expected, test::Run(*backend, frames, options));
+}
+
 TEST_P(BackendSuite, ScriptedResamplingKeepsEveryMapInStep) {
   // Drives the interface directly with arbitrary parents, including identity steps (GoOn) and
   // one particle taking over, and compares every result and, now and then, every map.

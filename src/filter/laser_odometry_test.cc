@@ -1,0 +1,117 @@
+#include "filter/laser_odometry.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <numbers>
+#include <vector>
+
+#include "filter/slam_session.h"
+#include "testing/synthetic_room.h"
+
+namespace dgmap::filter {
+namespace {
+
+using geometry::Pose2;
+
+struct Drive {
+  std::vector<geometry::SensorFrame> frames;
+  std::vector<Pose2> truth;
+};
+
+// Frames every `step` along `walls` with odometry that turns `turn_error` too much per radian and
+// drifts `heading_bias` radians per metre: a heading that goes far off.
+Drive MakeDrive(const std::vector<testing::Segment>& walls, Pose2 start, Pose2 step, int count,
+                double turn_error, double heading_bias) {
+  Drive drive;
+  Pose2 truth = start, odometry = start;
+  for (int i = 0; i < count; ++i) {
+    if (i > 0) {
+      truth = geometry::Compose(truth, step);
+      odometry = geometry::Compose(
+          odometry, {step.x, step.y, step.theta * (1.0 + turn_error) + heading_bias * step.x});
+    }
+    drive.frames.push_back({testing::SimulateScan(walls, truth, 181, 0.1 * i), odometry});
+    drive.truth.push_back(truth);
+  }
+  return drive;
+}
+
+double HeadingError(const Pose2& a, const Pose2& b) { return std::abs(geometry::NormalizeAngle(a.theta - b.theta)); }
+
+TEST(LaserOdometry, HoldsTheHeadingWhereTheWheelsLoseIt) {
+  // Round the room: 200 frames, 0.1 m and 6° each, odometry 10 % over in turns and 3°/m off.
+  const Drive drive = MakeDrive(testing::Room(), {-1.0, -0.5, 0.0}, {0.1, 0.0, 2.0 * std::numbers::pi / 60.0},
+                                200, 0.10, 0.05);
+  LaserOdometry front_end({.enabled = true}, {}, {}, {.delta = 0.05});
+  double worst_front_end = 0.0, worst_odometry = 0.0;
+  int matched = 0;
+  for (std::size_t i = 0; i < drive.frames.size(); ++i) {
+    const LaserOdometryStep step = front_end.Add(drive.frames[i]);
+    matched += step.matched ? 1 : 0;
+    worst_front_end = std::max(worst_front_end, HeadingError(step.pose, drive.truth[i]));
+    worst_odometry = std::max(worst_odometry, HeadingError(drive.frames[i].odometry, drive.truth[i]));
+  }
+  EXPECT_EQ(matched, 199);
+  // Radians over 20 m and three turns: the wheels are lost, the front end drifts a little (the
+  // hill climbing stops within its last step of the optimum, on the side it came from).
+  EXPECT_GT(worst_odometry, 1.0);
+  EXPECT_LT(worst_front_end, 0.1);
+}
+
+TEST(LaserOdometry, KeepsTheWheelsAlongAFeaturelessCorridorAndTheLaserAcrossIt) {
+  const std::vector<testing::Segment> corridor = {{{-50, -1}, {50, -1}}, {{-50, 1}, {50, 1}}};
+  // Straight down the middle; the odometry reports 5 % too far and drifts 3°/m to the left.
+  Drive drive = MakeDrive(corridor, {-10.0, 0.0, 0.0}, {0.1, 0.0, 0.0}, 150, 0.0, 0.05);
+  for (geometry::SensorFrame& frame : drive.frames) {
+    const Pose2 from_start = geometry::Relative(drive.frames.front().odometry, frame.odometry);
+    frame.odometry = geometry::Compose(drive.frames.front().odometry,
+                                       {1.05 * from_start.x, from_start.y, from_start.theta});
+  }
+  LaserOdometry front_end({.enabled = true}, {}, {}, {.delta = 0.05});
+  LaserOdometryStep last;
+  matching::Matrix3 along{}, across{};
+  for (std::size_t i = 0; i < drive.frames.size(); ++i) {
+    last = front_end.Add(drive.frames[i]);
+    if (i > 0) {
+      along = matching::Add(along, matching::Diagonal(last.increment_covariance[0][0], 0, 0));
+      across = matching::Add(across, matching::Diagonal(0, last.increment_covariance[1][1], last.increment_covariance[2][2]));
+    }
+  }
+  const Pose2& truth = drive.truth.back();
+  const Pose2 odometry = drive.frames.back().odometry;
+  // The laser pins the side and the heading (to a drift of a few centimetres per metre) …
+  EXPECT_LT(std::abs(last.pose.y - truth.y), 0.2 * std::abs(odometry.y - truth.y));
+  EXPECT_LT(HeadingError(last.pose, truth), 0.05 * HeadingError(odometry, truth));
+  // … and the wheels say how far: nothing in the scans says otherwise.
+  const double travelled = last.pose.x - drive.truth.front().x;
+  EXPECT_NEAR(travelled, 1.05 * (truth.x - drive.truth.front().x), 0.15);
+  // The increments' noise: the motion model's along the corridor, far less across it.
+  EXPECT_GT(along[0][0], 5.0 * across[1][1]);
+}
+
+TEST(SlamSession, LaserOdometryGivesTheSameBitsTwice) {
+  const Drive drive = MakeDrive(testing::Room(), {-1.0, -0.5, 0.0}, {0.1, 0.0, 2.0 * std::numbers::pi / 60.0},
+                                120, 0.10, 0.05);
+  SlamOptions options;
+  options.filter.particles = 6;
+  options.grid = {.delta = 0.05};
+  options.laser_odometry.enabled = true;
+  std::vector<std::vector<StampedFramePose>> runs;
+  for (int run = 0; run < 2; ++run) {
+    InProcessBackend backend;
+    SlamSession session(options, backend);
+    for (const geometry::SensorFrame& frame : drive.frames) session.Add(frame);
+    runs.push_back(session.BestTrajectory());
+  }
+  ASSERT_EQ(runs[0].size(), runs[1].size());
+  double worst = 0.0;
+  for (std::size_t i = 0; i < runs[0].size(); ++i) {
+    EXPECT_EQ(runs[0][i].pose, runs[1][i].pose) << i;
+    worst = std::max(worst, HeadingError(runs[0][i].pose, drive.truth[i]));
+  }
+  EXPECT_LT(worst, 0.03);
+}
+
+}  // namespace
+}  // namespace dgmap::filter
