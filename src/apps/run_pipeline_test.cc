@@ -44,34 +44,35 @@ double MeanRotationError(const nlohmann::json& stats) {
   return stats["evaluation"]["rot_abs_deg"]["mean"].get<double>();
 }
 
-// Bounds measured on this code (docs/ACCURACY.md; at N = 30, seed 1: intel 0.058 m at defaults and
-// 0.029 m / 0.41° with matched poses between updates, aces 0.056 m at defaults and 0.052 m with
-// interpolated ones), with margin; the published GMapping figure for Intel is 0.070 m.
-TEST(RunSlam, IntelBagAtDefaultsAndWithMatchedPosesBetweenUpdates) {
+// Bounds measured on this code (issue 15; N = 30, seed 1): Intel bag 0.0361 m / 0.60° at the
+// defaults (matched poses between updates, fused with the odometry), 0.0416 m interpolated, 0.058 m
+// with slam_gmapping's odometry rule; ACES derived CLF 0.0385 m / 0.40° at the defaults, 0.0401 m
+// / 0.88° interpolated. With margin; the published GMapping figure for Intel is 0.070 m.
+TEST(RunSlam, IntelBagAtDefaultsAndWithTheOdometryRuleBetweenUpdates) {
   const RunRequest request = Request("intel", "intel.orig.bag", "intel");
   const RunSummary summary = RunSlam(request);
   EXPECT_EQ(summary.scans_read, 13631u);
   EXPECT_GT(summary.scans_processed, 1000u);
   const nlohmann::json stats = ReadStats(request.out);
   EXPECT_EQ(stats["evaluation"]["used"], 2984);
-  EXPECT_LT(MeanTranslationError(stats), 0.07);
-  EXPECT_LT(MeanRotationError(stats), 3.0);
+  EXPECT_EQ(stats["parameters"]["trajectory_between_updates"], "matched");
+  EXPECT_LT(MeanTranslationError(stats), 0.04);
+  EXPECT_LT(MeanRotationError(stats), 0.7);
   for (const char* file : {"map.pgm", "map.yaml", "map.png", "trajectory.tum", "corrected.clf", "stats.json"})
     EXPECT_TRUE(std::filesystem::exists(request.out / file)) << file;
 
-  // The scans between updates matched against the best trajectory's map: the same filter and map,
-  // half the error.
-  RunRequest matched = request;
-  matched.out = Scratch("intel_matched");
-  config::SetParameter(matched.parameters, "trajectory_between_updates", "matched", "test");
-  const RunSummary matched_summary = RunSlam(matched);
-  EXPECT_EQ(matched_summary.scans_processed, summary.scans_processed);
-  const nlohmann::json matched_stats = ReadStats(matched.out);
-  EXPECT_EQ(matched_stats["parameters"]["trajectory_between_updates"], "matched");
-  EXPECT_LT(MeanTranslationError(matched_stats), 0.035);
-  EXPECT_LT(MeanTranslationError(matched_stats), 0.6 * MeanTranslationError(stats));
-  EXPECT_LT(MeanRotationError(matched_stats), 0.6);
-  EXPECT_EQ(ReadFile(matched.out / "map.pgm"), ReadFile(request.out / "map.pgm"));
+  // slam_gmapping's rule (the last update ⊕ the odometry since): the same filter and map, the
+  // error of the odometry between updates.
+  RunRequest odometry = request;
+  odometry.out = Scratch("intel_odometry");
+  config::SetParameter(odometry.parameters, "trajectory_between_updates", "odometry", "test");
+  const RunSummary odometry_summary = RunSlam(odometry);
+  EXPECT_EQ(odometry_summary.scans_processed, summary.scans_processed);
+  const nlohmann::json odometry_stats = ReadStats(odometry.out);
+  EXPECT_LT(MeanTranslationError(odometry_stats), 0.07);
+  EXPECT_LT(MeanTranslationError(stats), 0.7 * MeanTranslationError(odometry_stats));
+  EXPECT_LT(MeanRotationError(stats), 0.5 * MeanRotationError(odometry_stats));
+  EXPECT_EQ(ReadFile(odometry.out / "map.pgm"), ReadFile(request.out / "map.pgm"));
 }
 
 TEST(RunSlam, AcesDerivedCarmenLogAtDefaultsAndWithInterpolatedPosesBetweenUpdates) {
@@ -81,7 +82,8 @@ TEST(RunSlam, AcesDerivedCarmenLogAtDefaultsAndWithInterpolatedPosesBetweenUpdat
   EXPECT_EQ(summary.scans_read, 7374u);
   const nlohmann::json stats = ReadStats(request.out);
   EXPECT_EQ(stats["evaluation"]["used"], 1279);
-  EXPECT_LT(MeanTranslationError(stats), 0.07);
+  EXPECT_LT(MeanTranslationError(stats), 0.045);
+  EXPECT_LT(MeanRotationError(stats), 0.6);
 
   RunRequest interpolated = request;
   interpolated.out = Scratch("aces_interpolated");
@@ -89,9 +91,8 @@ TEST(RunSlam, AcesDerivedCarmenLogAtDefaultsAndWithInterpolatedPosesBetweenUpdat
                        "test");
   RunSlam(interpolated);
   const nlohmann::json interpolated_stats = ReadStats(interpolated.out);
-  EXPECT_LT(MeanTranslationError(interpolated_stats), MeanTranslationError(stats));
-  EXPECT_LT(MeanRotationError(interpolated_stats), MeanRotationError(stats));
-  EXPECT_LT(MeanTranslationError(interpolated_stats), 0.06);
+  EXPECT_LT(MeanTranslationError(stats), MeanTranslationError(interpolated_stats));
+  EXPECT_LT(MeanRotationError(stats), MeanRotationError(interpolated_stats));
   EXPECT_EQ(ReadFile(interpolated.out / "map.pgm"), ReadFile(request.out / "map.pgm"));
 }
 

@@ -46,7 +46,7 @@ TEST(Parameters, DefaultsAreSlamGmappings) {
   EXPECT_EQ(p.slam.matcher.lasamplerange, 0.005);
   EXPECT_FALSE(p.slam.matcher.improved_proposal);
   EXPECT_FALSE(p.slam.laser_odometry.enabled);
-  EXPECT_EQ(p.slam.trajectory.between_updates, filter::BetweenUpdates::kOdometry);
+  EXPECT_EQ(p.slam.trajectory.between_updates, filter::BetweenUpdates::kMatched);
 }
 
 TEST(Parameters, SetByName) {
@@ -62,9 +62,9 @@ TEST(Parameters, SetByName) {
   SetParameter(p, "laser_odometry", "true", "test");
   EXPECT_TRUE(p.slam.laser_odometry.enabled);
   EXPECT_EQ(ToJson(p)["laser_odometry"], true);
-  SetParameter(p, "trajectory_between_updates", "matched", "test");
-  EXPECT_EQ(p.slam.trajectory.between_updates, filter::BetweenUpdates::kMatched);
-  EXPECT_EQ(ToJson(p)["trajectory_between_updates"], "matched");
+  SetParameter(p, "trajectory_between_updates", "odometry", "test");
+  EXPECT_EQ(p.slam.trajectory.between_updates, filter::BetweenUpdates::kOdometry);
+  EXPECT_EQ(ToJson(p)["trajectory_between_updates"], "odometry");
   SetParameter(p, "trajectory_between_updates", "interpolated", "test");
   EXPECT_EQ(p.slam.trajectory.between_updates, filter::BetweenUpdates::kInterpolated);
   EXPECT_EQ(ToJson(p)["trajectory_between_updates"], "interpolated");
@@ -91,7 +91,7 @@ TEST(Parameters, ErrorsNameTheOriginAndTheProblem) {
         << e.what();
   }
   EXPECT_EQ(p.slam.filter.particles, 30);
-  EXPECT_EQ(p.slam.trajectory.between_updates, filter::BetweenUpdates::kOdometry);
+  EXPECT_EQ(p.slam.trajectory.between_updates, filter::BetweenUpdates::kMatched);
 }
 
 TEST(Parameters, YamlUnknownKeyNamesFileAndLine) {

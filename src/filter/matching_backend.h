@@ -5,6 +5,7 @@
 // back ends implement this one interface and are checked by one shared test suite.
 
 #include <cstdint>
+#include <functional>
 #include <span>
 #include <vector>
 
@@ -49,6 +50,13 @@ class MatchingBackend {
 
   // The map of a slot (for outputs and tests; a back end may have to fetch it first).
   virtual const grid::OccupancyGrid& Map(int slot) = 0;
+
+  // Calls body(i) once for every i in [0, count) and returns when all are done: the main robot's
+  // other matching (the scans between updates), on this back end's local threads if it has any,
+  // else here in order. body must not throw and must only write what index i owns.
+  virtual void ForEach(std::size_t count, const std::function<void(std::size_t)>& body) {
+    for (std::size_t i = 0; i < count; ++i) body(i);
+  }
 };
 
 // The pure per-particle function every back end runs: match (if asked) and register.

@@ -34,11 +34,13 @@ struct FilterOptions {
 enum class BetweenUpdates {
   kOdometry,  // the last corrected pose composed with the odometry increment (map → odom ⊕ odom)
   kInterpolated,  // each update's correction spread over the scans since the previous update
-  kMatched,       // each scan matched against the best trajectory's nearby processed scans
+  // Each scan matched against the best trajectory's nearby processed scans and fused with the
+  // odometry between the scans (SmoothInterval); the best on every log and world tested (issue 15).
+  kMatched,
 };
 
 struct TrajectoryOptions {
-  BetweenUpdates between_updates = BetweenUpdates::kOdometry;
+  BetweenUpdates between_updates = BetweenUpdates::kMatched;
   friend bool operator==(const TrajectoryOptions&, const TrajectoryOptions&) = default;
 };
 

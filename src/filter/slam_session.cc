@@ -8,7 +8,8 @@
 
 namespace dgmap::filter {
 
-SlamSession::SlamSession(const SlamOptions& options, MatchingBackend& backend) : filter_(options, backend) {
+SlamSession::SlamSession(const SlamOptions& options, MatchingBackend& backend)
+    : filter_(options, backend), backend_(backend) {
   if (options.laser_odometry.enabled)
     laser_odometry_.emplace(options.laser_odometry, options.motion, options.matcher, options.grid);
 }
@@ -35,12 +36,15 @@ StepOutcome SlamSession::Add(const geometry::SensorFrame& input) {
   outcome.implausible_ranges = frame.scan.implausible_count();
   stamps_.push_back(frame.scan.stamp);
   odometry_.push_back(frame.odometry);
+  const bool matched = filter_.options().trajectory.between_updates == BetweenUpdates::kMatched;
   if (outcome.processed) {
     processed_scans_.push_back(frame.scan);
     processed_frames_.push_back(odometry_.size() - 1);
+    if (matched) MatchReadyIntervals();
+  } else if (matched && pending_.size() < kMaxPendingScans) {
+    pending_.push_back({odometry_.size() - 1, frame.scan});
   }
-  if (filter_.options().trajectory.between_updates == BetweenUpdates::kMatched)
-    between_scans_.push_back(outcome.processed ? geometry::LaserScan{} : frame.scan);
+  if (matched) match_offsets_.emplace_back();
   return outcome;
 }
 
@@ -70,16 +74,6 @@ std::string SlamSession::OdometryJumpWarning(double metres, double stamp) {
   return line;
 }
 
-namespace {
-
-// How much the robot's position can have drifted on one odometry step, in the motion model's
-// terms: its translational noise grows by srr per metre and str per radian.
-double DriftWeight(const geometry::Pose2& step, const MotionModelOptions& motion) {
-  return motion.srr * std::hypot(step.x, step.y) + motion.str * std::abs(step.theta);
-}
-
-}  // namespace
-
 std::vector<StampedFramePose> SlamSession::BestTrajectory() const {
   std::vector<StampedFramePose> poses;
   if (stamps_.empty()) return poses;
@@ -100,72 +94,83 @@ std::vector<StampedFramePose> SlamSession::BestTrajectory() const {
     poses.push_back(pose);
   }
   const BetweenUpdates mode = filter_.options().trajectory.between_updates;
-  if (mode != BetweenUpdates::kOdometry) SpreadCorrections(corrected, poses);
-  if (mode == BetweenUpdates::kMatched) MatchBetweenUpdates(corrected, poses);
-  return poses;
-}
-
-void SlamSession::SpreadCorrections(const std::vector<TrajectoryPoint>& corrected,
-                                    std::vector<StampedFramePose>& poses) const {
-  // Between updates k and k + 1 the odometry drifts; update k + 1 corrects the drift at once. Here
-  // a frame in between moves from "update k ⊕ odometry" towards "update k + 1 ⊖ odometry" by the
-  // share of the drift accumulated up to it, so the correction is spread instead of a jump.
-  const MotionModelOptions& motion = filter_.options().motion;
+  if (mode == BetweenUpdates::kOdometry) return poses;
+  const SlamOptions& options = filter_.options();
   for (std::size_t k = 0; k + 1 < corrected.size(); ++k) {
     const std::size_t first = corrected[k].frame, last = corrected[k + 1].frame;
     if (last - first < 2) continue;
-    std::vector<double> drift(last - first + 1, 0.0);  // drift[i]: accumulated up to first + i
-    for (std::size_t frame = first + 1; frame <= last; ++frame)
-      drift[frame - first] =
-          drift[frame - first - 1] +
-          DriftWeight(geometry::Relative(odometry_[frame - 1], odometry_[frame]), motion);
-    const double total = drift.back();
-    for (std::size_t frame = first + 1; frame < last; ++frame) {
-      // Without motion there is no drift to share: then by the frame count.
-      const double share =
-          total > 0.0 ? drift[frame - first] / total
-                      : static_cast<double>(frame - first) / static_cast<double>(last - first);
-      const geometry::Pose2 from_next = geometry::Compose(
-          corrected[k + 1].pose, geometry::Relative(odometry_[last], odometry_[frame]));
-      poses[frame].pose = geometry::Interpolate(poses[frame].pose, from_next, share);
-    }
+    const auto spread = SpreadInterval(std::span(odometry_).subspan(first, last - first + 1), corrected[k].pose,
+                                       &corrected[k + 1].pose, options.motion);
+    for (std::size_t frame = first + 1; frame < last; ++frame) poses[frame].pose = spread[frame - first].mean;
+  }
+  if (mode != BetweenUpdates::kMatched) return poses;
+
+  // The intervals matched during the run keep their matched poses relative to the spread ones; the
+  // last ones, which too few updates followed, are matched now.
+  std::vector<geometry::Pose2> offsets = match_offsets_;
+  const std::size_t from = next_interval_ >= kMatchWindow ? next_interval_ - kMatchWindow : 0;
+  for (std::size_t interval = next_interval_; interval < corrected.size(); ++interval)
+    MatchInterval(interval, std::span(corrected).subspan(from), from, offsets);
+  for (std::size_t frame = 0; frame < poses.size(); ++frame)
+    if (!poses[frame].processed) poses[frame].pose = geometry::Compose(poses[frame].pose, offsets[frame]);
+  return poses;
+}
+
+void SlamSession::MatchReadyIntervals() {
+  const std::size_t updates = processed_frames_.size();
+  while (next_interval_ + kMatchWindow + 2 <= updates) {
+    // The best particle's latest poses back to the interval's first map scan: few, whatever the
+    // log's length.
+    const std::size_t from = next_interval_ >= kMatchWindow ? next_interval_ - kMatchWindow : 0;
+    std::vector<TrajectoryPoint> window;
+    const TrajectoryNode* node = filter_.particles()[static_cast<std::size_t>(filter_.best_particle())].trajectory.get();
+    for (std::size_t index = updates; index-- > from; node = node->parent()) window.push_back({node->frame(), node->pose()});
+    std::reverse(window.begin(), window.end());
+    MatchInterval(next_interval_, window, from, match_offsets_);
+    ++next_interval_;
+    const std::size_t done = processed_frames_[next_interval_];
+    while (!pending_.empty() && pending_.front().frame < done) pending_.pop_front();
   }
 }
 
-void SlamSession::MatchBetweenUpdates(const std::vector<TrajectoryPoint>& corrected,
-                                      std::vector<StampedFramePose>& poses) const {
-  // Each frame between updates is matched, with GMapping's hill climbing, against a map of the
-  // processed scans around it registered at the best trajectory's poses (endpoints only, like a
-  // particle map), starting from its spread pose. Only the best trajectory's nearby scans: far
-  // ones may belong to a loop the filter closed imperfectly.
+void SlamSession::MatchInterval(std::size_t interval, std::span<const TrajectoryPoint> window,
+                                std::size_t window_first, std::vector<geometry::Pose2>& offsets) const {
   const SlamOptions& options = filter_.options();
-  // Each processed scan joins up to 2 · kMatchWindow + 2 local maps: prepared once.
-  std::vector<matching::PreparedScan> processed;
-  processed.reserve(processed_scans_.size());
-  for (const geometry::LaserScan& scan : processed_scans_)
-    processed.push_back(matching::PrepareScan(scan, options.matcher));
-  std::optional<grid::OccupancyGrid> local;
-  std::size_t updates_seen = 0;  // the first frame is always an update
-  for (std::size_t frame = 0; frame < poses.size(); ++frame) {
-    if (poses[frame].processed) {
-      ++updates_seen;
-      local.reset();  // the frames after this update match against a map around it
-      continue;
-    }
-    if (!local) {
-      const std::size_t anchor = updates_seen - 1;  // index into `corrected` of the last update
-      local.emplace(options.grid);
-      const std::size_t from = anchor >= kMatchWindow ? anchor - kMatchWindow : 0;
-      const std::size_t to = std::min(corrected.size(), anchor + kMatchWindow + 2);
-      for (std::size_t k = from; k < to; ++k)
-        matching::IntegrateScan(*local, corrected[k].pose, processed[k]);
-    }
-    const matching::PreparedScan prepared =
-        matching::PrepareScan(between_scans_[frame], options.matcher);
-    const matching::MatchResult match =
-        matching::HillClimb(*local, poses[frame].pose, prepared, options.matcher);
-    if (match.score > options.matcher.minimumScore) poses[frame].pose = match.pose;
+  assert(interval >= window_first && interval - window_first < window.size());
+  const TrajectoryPoint& start = window[interval - window_first];
+  const TrajectoryPoint* end = interval + 1 - window_first < window.size() ? &window[interval + 1 - window_first] : nullptr;
+  const std::size_t first = start.frame;
+  const std::size_t last = end ? end->frame : stamps_.size() - 1;
+  // The frames of the interval whose scans were kept.
+  std::vector<const PendingScan*> frames;
+  for (const PendingScan& pending : pending_)
+    if (pending.frame > first && pending.frame < last + (end ? 0 : 1)) frames.push_back(&pending);
+  if (frames.empty()) return;
+
+  const std::size_t count = last - first + 1;
+  const auto spread = SpreadInterval(std::span(odometry_).subspan(first, count), start.pose,
+                                     end ? &end->pose : nullptr, options.motion);
+  // The processed scans around it: kMatchWindow before its start, kMatchWindow + 1 after.
+  const std::size_t map_first = interval >= kMatchWindow ? interval - kMatchWindow : 0;
+  const std::size_t map_end = std::min(window_first + window.size(), interval + kMatchWindow + 2);
+  std::vector<geometry::Pose2> map_poses;
+  std::vector<const geometry::LaserScan*> map_scans;
+  for (std::size_t k = std::max(map_first, window_first); k < map_end; ++k) {
+    map_poses.push_back(window[k - window_first].pose);
+    map_scans.push_back(&processed_scans_[k]);
   }
+  const grid::OccupancyGrid local = LocalMap(map_poses, map_scans, options.matcher, options.grid);
+  // Each frame on its own (on the matching threads when the back end has them), then all of them
+  // with the odometry between them.
+  std::vector<FrameMatch> matches(count);
+  backend_.ForEach(frames.size(), [&](std::size_t i) {
+    const std::size_t index = frames[i]->frame - first;
+    matches[index] = MatchBetweenUpdates(local, spread[index].mean, frames[i]->scan, options.matcher);
+  });
+  const std::vector<geometry::Pose2> smoothed = SmoothInterval(std::span(odometry_).subspan(first, count), spread,
+                                                               matches, end == nullptr, options.motion);
+  for (std::size_t index = 1; index < (end ? count - 1 : count); ++index)
+    offsets[first + index] = geometry::Relative(spread[index].mean, smoothed[index]);
 }
 
 grid::OccupancyGrid SlamSession::BuildMap() const {

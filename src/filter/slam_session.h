@@ -3,10 +3,13 @@
 // (stamps and odometry of every frame, the processed scans). Pure: no I/O, threads or clocks.
 
 #include <cstdint>
+#include <deque>
+#include <span>
 #include <optional>
 #include <string>
 #include <vector>
 
+#include "filter/between_updates.h"
 #include "filter/particle_filter.h"
 
 namespace dgmap::filter {
@@ -47,15 +50,31 @@ class SlamSession {
   // trajectory with free space traced along every beam.
   grid::OccupancyGrid BuildMap() const;
 
- private:
-  // Processed scans on each side of a frame's last update that make up the map it is matched
-  // against in BetweenUpdates::kMatched (about five metres of travel at the default linearUpdate).
-  static constexpr std::size_t kMatchWindow = 5;
+  // Scans kept for BetweenUpdates::kMatched: those of the frames whose interval is not matched yet.
+  std::size_t pending_scans() const { return pending_.size(); }
 
-  void SpreadCorrections(const std::vector<TrajectoryPoint>& corrected,
-                         std::vector<StampedFramePose>& poses) const;
-  void MatchBetweenUpdates(const std::vector<TrajectoryPoint>& corrected,
-                           std::vector<StampedFramePose>& poses) const;
+  // Processed scans on each side of an interval between two updates that make up the map its
+  // frames are matched against in BetweenUpdates::kMatched (about five metres of travel at the
+  // default linearUpdate): an interval is matched once this many updates follow it.
+  static constexpr std::size_t kMatchWindow = 5;
+  // At most this many scans wait for their interval (a robot that stands still for long does not
+  // update); the frames beyond keep their spread pose.
+  static constexpr std::size_t kMaxPendingScans = 4096;
+
+ private:
+  struct PendingScan {
+    std::size_t frame;
+    geometry::LaserScan scan;
+  };
+
+  // BetweenUpdates::kMatched: matches the frames of interval `interval` (between updates interval
+  // and interval + 1; the last one is open) against the processed scans around it at the poses
+  // `window` (the best trajectory's, processed scans window_first …), as offsets from their spread
+  // poses, into offsets[frame].
+  void MatchInterval(std::size_t interval, std::span<const TrajectoryPoint> window, std::size_t window_first,
+                     std::vector<geometry::Pose2>& offsets) const;
+  // Matches every interval that has kMatchWindow updates after it, and forgets its scans.
+  void MatchReadyIntervals();
 
   // The input odometry re-anchored after jumps (see Add), and the step dropped as a jump or 0.
   struct Reanchoring {
@@ -74,9 +93,13 @@ class SlamSession {
   std::vector<geometry::Pose2> odometry_;
   std::vector<geometry::LaserScan> processed_scans_;  // in processing order
   std::vector<std::uint64_t> processed_frames_;
-  // Every frame's scan, kept only for BetweenUpdates::kMatched (empty entries for processed frames,
-  // whose scans are in processed_scans_).
-  std::vector<geometry::LaserScan> between_scans_;
+  // BetweenUpdates::kMatched: the scans of the frames after the first unmatched interval, and for
+  // every frame of the matched intervals its matched pose relative to its spread pose (identity
+  // where not matched); intervals below next_interval_ are done.
+  std::deque<PendingScan> pending_;
+  std::vector<geometry::Pose2> match_offsets_;
+  std::size_t next_interval_ = 0;
+  MatchingBackend& backend_;
 };
 
 }  // namespace dgmap::filter

@@ -2,7 +2,10 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <functional>
+#include <span>
 #include <numbers>
 
 #include "testing/synthetic_room.h"
@@ -157,6 +160,56 @@ TEST(SlamSessionTrajectory, SameInputSameBitsInEveryMode) {
     ASSERT_EQ(first.size(), second.size());
     for (std::size_t i = 0; i < first.size(); ++i) EXPECT_EQ(first[i].pose, second[i].pose);
   }
+}
+
+// The in-process back end, with ForEach running its indexes backwards: another order, as threads
+// would take them.
+class BackwardsBackend final : public MatchingBackend {
+ public:
+  void Start(int count, const matching::MatcherOptions& matcher, const grid::GridOptions& grid) override {
+    inner_.Start(count, matcher, grid);
+  }
+  std::vector<matching::MatchResult> ProcessParticles(const ScanStep& step,
+                                                      std::span<const ParticleWork> work) override {
+    return inner_.ProcessParticles(step, work);
+  }
+  void Resample(std::span<const int> parents) override { inner_.Resample(parents); }
+  const grid::OccupancyGrid& Map(int slot) override { return inner_.Map(slot); }
+  void ForEach(std::size_t count, const std::function<void(std::size_t)>& body) override {
+    for (std::size_t i = count; i-- > 0;) body(i);
+    calls += count;
+  }
+  std::size_t calls = 0;
+
+ private:
+  InProcessBackend inner_;
+};
+
+TEST(SlamSessionTrajectory, MatchedPosesComeDuringTheRunFromABoundedWindowInAnyOrder) {
+  std::vector<std::size_t> most_pending;
+  std::vector<StampedFramePose> in_order;
+  for (const int frames : {150, 300}) {
+    const Drive drive = RoomDrive(frames);
+    BackwardsBackend backend;
+    SlamSession session(Options(BetweenUpdates::kMatched), backend);
+    std::size_t pending = 0;
+    for (const geometry::SensorFrame& frame : drive.frames) {
+      session.Add(frame);
+      pending = std::max(pending, session.pending_scans());
+    }
+    most_pending.push_back(pending);
+    // Most frames were matched while the run went on, on the back end's threads.
+    EXPECT_GT(backend.calls, static_cast<std::size_t>(frames) / 2);
+    if (frames == 150) {
+      const auto backwards = session.BestTrajectory();
+      const auto forwards = RunSession(drive, BetweenUpdates::kMatched);
+      ASSERT_EQ(backwards.size(), forwards.size());
+      for (std::size_t i = 0; i < forwards.size(); ++i) EXPECT_EQ(backwards[i].pose, forwards[i].pose) << i;
+    }
+  }
+  // The scans kept are those of the last few intervals, however long the drive.
+  EXPECT_EQ(most_pending[0], most_pending[1]);
+  EXPECT_LT(most_pending[1], 60u);
 }
 
 // A corrupt odometry sample (one frame at 1e308 m, or 10 km away) and an odometry reset (every

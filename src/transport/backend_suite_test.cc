@@ -125,11 +125,13 @@ TEST_P(BackendSuite, SameAsClassicalWithImprovedProposal) {
   test::ExpectSameRun(expected, test::Run(*backend, frames, options));
 }
 
-TEST_P(BackendSuite, SameAsClassicalWithLaserOdometry) {
-  // The laser-odometry front end runs on the main robot before the filter.
+TEST_P(BackendSuite, SameAsClassicalWithLaserOdometryAndMatchedPoses) {
+  // The laser-odometry front end runs on the main robot before the filter; the matched poses
+  // between updates on the back end's threads (ForEach) while the run goes on.
   const auto frames = dgmap::testing::RoomTour(80);
   filter::SlamOptions options = RoomOptions(7, false);
   options.laser_odometry.enabled = true;
+  options.trajectory.between_updates = filter::BetweenUpdates::kMatched;
   filter::InProcessBackend reference_backend;
   const test::RunRecord expected = test::Run(reference_backend, frames, options);
   auto backend = GetParam().make({});

@@ -25,6 +25,9 @@ class ThreadsBackend final : public filter::MatchingBackend {
   const grid::OccupancyGrid& Map(int slot) override {
     return maps_[static_cast<std::size_t>(slot)];
   }
+  void ForEach(std::size_t count, const std::function<void(std::size_t)>& body) override {
+    pool_.ForEach(count, body);
+  }
 
   int threads() const { return pool_.threads() + 1; }
 
