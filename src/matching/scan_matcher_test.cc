@@ -2,7 +2,9 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <numbers>
 #include <optional>
@@ -132,6 +134,91 @@ TEST(ImprovedProposal, SamplesAroundTheOptimumAndWeightsByTheNormaliser) {
   EXPECT_NE(noisy.pose, zero.pose);
   EXPECT_EQ(noisy.log_likelihood, zero.log_likelihood);
   EXPECT_EQ(zero.evaluations, a.evaluations - 1 + 27);
+}
+
+// Grisetti, Stachniss and Burgard 2007, Algorithm 1 and eqs. (10)-(12): around the match's optimum
+// x*, K poses x_j are evaluated, τ_j = p(z | m, x_j) (the motion prior p(x_j | x', u) is taken as
+// flat over so small a window, as GMapping does), η = Σ τ_j, μ = Σ x_j τ_j / η, Σ = Σ τ_j (x_j − μ)
+// (x_j − μ)ᵀ / η, and the new pose is drawn from N(μ, Σ). Recomputed here from Likelihood() on the
+// 3 × 3 × 3 lattice the defaults give (llsamplerange = llsamplestep = 0.01, lasamplerange =
+// lasamplestep = 0.005); the pose MatchParticle draws for noise e_k is μ + column k of the Cholesky
+// factor L of Σ, so the three unit noises give L and with it Σ = L Lᵀ.
+TEST(ImprovedProposal, MeanAndCovarianceAreThoseOfGrisettiEtAl2007) {
+  const auto walls = Room();
+  MatcherOptions options;
+  options.improved_proposal = true;
+  const grid::OccupancyGrid map = MapFrom(walls, {{0, 0, 0}, {0.5, 0.4, 0.3}}, options);
+  const PreparedScan scan = PrepareScan(Simulate(walls, {0.2, 0.1, 0.05}), options);
+  const Pose2 start{0.24, 0.07, 0.07};
+  const MatchResult optimum = HillClimb(map, start, scan, options);
+  ASSERT_GT(optimum.score, options.minimumScore);
+
+  double eta = 0.0, max_log = -std::numeric_limits<double>::infinity();
+  struct Sample {
+    double d[3];
+    double log_tau;
+  };
+  std::vector<Sample> samples;
+  for (int i = -1; i <= 1; ++i)
+    for (int j = -1; j <= 1; ++j)
+      for (int k = -1; k <= 1; ++k) {
+        const Sample sample{{i * options.llsamplestep, j * options.llsamplestep, k * options.lasamplestep}, 0.0};
+        const Pose2 pose{optimum.pose.x + sample.d[0], optimum.pose.y + sample.d[1], optimum.pose.theta + sample.d[2]};
+        samples.push_back({{sample.d[0], sample.d[1], sample.d[2]}, Likelihood(map, pose, scan, options).log_likelihood});
+        max_log = std::max(max_log, samples.back().log_tau);
+      }
+  double mean[3] = {0, 0, 0}, covariance[3][3] = {};
+  for (const Sample& s : samples) {
+    const double tau = std::exp(s.log_tau - max_log);
+    eta += tau;
+    for (int a = 0; a < 3; ++a) mean[a] += tau * s.d[a];
+  }
+  for (double& m : mean) m /= eta;
+  for (const Sample& s : samples) {
+    const double tau = std::exp(s.log_tau - max_log) / eta;
+    for (int a = 0; a < 3; ++a)
+      for (int b = 0; b < 3; ++b) covariance[a][b] += tau * (s.d[a] - mean[a]) * (s.d[b] - mean[b]);
+  }
+
+  const MatchResult zero = MatchParticle(map, start, scan, options, {0.0, 0.0, 0.0});
+  EXPECT_NEAR(zero.pose.x - optimum.pose.x, mean[0], 1e-12);
+  EXPECT_NEAR(zero.pose.y - optimum.pose.y, mean[1], 1e-12);
+  EXPECT_NEAR(zero.pose.theta - optimum.pose.theta, mean[2], 1e-12);
+  EXPECT_NEAR(zero.log_likelihood, max_log + std::log(eta), 1e-9);  // log η, the weight
+  double factor[3][3];
+  for (int k = 0; k < 3; ++k) {
+    ProposalNoise unit{0.0, 0.0, 0.0};
+    unit[static_cast<std::size_t>(k)] = 1.0;
+    const MatchResult drawn = MatchParticle(map, start, scan, options, unit);
+    factor[0][k] = drawn.pose.x - zero.pose.x;
+    factor[1][k] = drawn.pose.y - zero.pose.y;
+    factor[2][k] = geometry::NormalizeAngle(drawn.pose.theta - zero.pose.theta);
+  }
+  for (int a = 0; a < 3; ++a)
+    for (int b = 0; b < 3; ++b) {
+      double product = 0.0;
+      for (int k = 0; k < 3; ++k) product += factor[a][k] * factor[b][k];
+      EXPECT_NEAR(product, covariance[a][b], 1e-9 + 1e-6 * std::abs(covariance[a][b])) << a << "," << b;
+    }
+
+  // Why it is worse than plain GMapping (docs/ACCURACY-ANALYSIS.md): GMapping's likelihood is
+  // nearly flat over a window this small (lsigma = 0.075, 1 cm moves a beam's endpoint by 1 cm at
+  // most: a few tenths of a nat over the whole scan), so Σ is the lattice's own spread, (2/3) ·
+  // step² if τ were flat, not the scan's: every update adds 0.8 cm and 0.23° of noise to every
+  // particle, and η differs little between particles.
+  const double flat_xx = 2.0 / 3.0 * options.llsamplestep * options.llsamplestep;
+  const double flat_tt = 2.0 / 3.0 * options.lasamplestep * options.lasamplestep;
+  EXPECT_GT(covariance[0][0], 0.5 * flat_xx);
+  EXPECT_GT(covariance[1][1], 0.5 * flat_xx);
+  EXPECT_GT(covariance[2][2], 0.5 * flat_tt);
+  std::printf("improved proposal: sd x %.4f m, y %.4f m, theta %.5f rad; flat lattice %.4f m, %.5f rad; "
+              "tau ratio min/max %.3f\n",
+              std::sqrt(covariance[0][0]), std::sqrt(covariance[1][1]), std::sqrt(covariance[2][2]),
+              std::sqrt(flat_xx), std::sqrt(flat_tt), [&] {
+                double lowest = 0.0;
+                for (const Sample& s : samples) lowest = std::min(lowest, s.log_tau - max_log);
+                return std::exp(lowest);
+              }());
 }
 
 TEST(IntegrateScanWithFreeSpace, ClearsCellsAlongTheBeam) {
