@@ -1,9 +1,12 @@
 #include "apps/backend_factory.h"
 
 #include <cstdlib>
+#include <optional>
+
+#include <spdlog/spdlog.h>
 
 #include "apps/worker_process.h"
-
+#include "security/link_security.h"
 #include "transport/distributed_backend.h"
 #include "transport/link.h"
 #include "transport/threads_backend.h"
@@ -26,6 +29,55 @@ nlohmann::json WithSpawned(nlohmann::json accounting, const std::vector<WorkerPr
   for (const WorkerProcess& worker : spawned) pids.push_back(worker.pid());
   accounting["spawned_worker_pids"] = pids;
   return accounting;
+}
+
+using security::MainLinks;
+
+// The typed security of the links (security::MainLinks) from the parameters; refuses (fail closed)
+// a main robot with workers to talk to and neither keys nor `insecure`.
+MainLinks SecureLinks(const config::Parameters& parameters, int spawn_workers) {
+  MainLinks links;
+  try {
+    links =
+        security::MainLinkSecurity({parameters.security.secret_key, parameters.security.insecure,
+                                    parameters.distributed.workers, spawn_workers});
+  } catch (const security::SecurityConfigError& error) {
+    throw config::ParameterError(error.what());
+  } catch (const security::KeyError& error) {
+    throw config::ParameterError(error.what());
+  }
+  if (parameters.security.insecure) spdlog::warn("{}", security::InsecureWarning("main robot"));
+  return links;
+}
+
+// Starts the workers of --spawn-workers, with throwaway keys unless the links are plaintext, and
+// adds them to `links`. Each worker has read its keys when it reports its endpoint, so the keys'
+// directory is gone when this returns: no secret key stays on disk.
+std::vector<WorkerProcess> SpawnWorkers(int count, MainLinks& links) {
+  std::vector<WorkerProcess> spawned;
+  if (count <= 0) return spawned;
+  std::optional<security::ThrowawayKeys> keys;
+  if (links.security.curve()) keys.emplace(*links.security.own, count);
+  std::vector<security::AllowedKey> allowed = links.security.allowed.keys();
+  for (int k = 0; k < count; ++k) {
+    SpawnOptions spawn;
+    spawn.extra = {"--threads", "1", "--quiet"};
+    security::WorkerAddress worker;
+    if (keys) {
+      const std::vector<std::string> key_arguments = keys->WorkerArguments(k);
+      spawn.extra.insert(spawn.extra.end(), key_arguments.begin(), key_arguments.end());
+      worker.key = keys->worker_key(k).public_key();
+      worker.key_name = "spawned-worker-" + std::to_string(k);
+      allowed.push_back({*worker.key, worker.key_name, {}});
+    } else {
+      spawn.extra.push_back("--insecure");
+    }
+    spawned.push_back(WorkerProcess::Spawn(WorkerProgram(), spawn));
+    worker.endpoint = spawned.back().endpoint();
+    links.workers.push_back(std::move(worker));
+  }
+  links.security.allowed = security::AllowList(std::move(allowed));
+  return spawned;
 }
 
 }  // namespace
@@ -51,26 +103,24 @@ BackendHandle MakeBackend(const config::Parameters& parameters, int spawn_worker
     return handle;
   }
   if (spawn_workers < 0) throw config::ParameterError("--spawn-workers must not be negative");
-  std::vector<std::string> endpoints = distributed.workers;
-  if (endpoints.empty() && spawn_workers == 0 && distributed.local_workers == 0)
+  if (distributed.workers.empty() && spawn_workers == 0 && distributed.local_workers == 0)
     throw config::ParameterError(
         "mode " + mode +
         " needs workers: --workers EP1,EP2, --spawn-workers K or --local-workers L");
   if (distributed.mode == config::Mode::kStateful && !distributed.split.empty() &&
-      distributed.split.size() != endpoints.size() + static_cast<std::size_t>(spawn_workers))
-    throw config::ParameterError("--split has " + std::to_string(distributed.split.size()) +
-                                 " counts for " + std::to_string(endpoints.size() + spawn_workers) +
-                                 " workers");
+      distributed.split.size() !=
+          distributed.workers.size() + static_cast<std::size_t>(spawn_workers))
+    throw config::ParameterError(
+        "--split has " + std::to_string(distributed.split.size()) + " counts for " +
+        std::to_string(distributed.workers.size() + static_cast<std::size_t>(spawn_workers)) +
+        " workers");
   transport::LogToStandardError(spdlog::level::warn);
   transport::KeepFreedMemory();
-  auto spawned = std::make_shared<std::vector<WorkerProcess>>();
-  SpawnOptions spawn;
-  spawn.extra = {"--threads", "1", "--quiet"};
-  for (int k = 0; k < spawn_workers; ++k) {
-    spawned->push_back(WorkerProcess::Spawn(WorkerProgram(), spawn));
-    endpoints.push_back(spawned->back().endpoint());
-  }
+  MainLinks links = SecureLinks(parameters, spawn_workers);
+  auto spawned = std::make_shared<std::vector<WorkerProcess>>(SpawnWorkers(spawn_workers, links));
   handle.resources = spawned;
+  std::vector<std::string> endpoints;
+  for (const security::WorkerAddress& worker : links.workers) endpoints.push_back(worker.endpoint);
   std::unique_ptr<transport::DistributedBackend> backend;
   if (distributed.mode == config::Mode::kStateless) {
     transport::StatelessOptions options;

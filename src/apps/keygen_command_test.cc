@@ -1,5 +1,6 @@
 // `dgmap keygen NAME` as a user types it: the pair it writes reads back through the key library,
-// the secret file is 0600, a second run refuses to overwrite and says so.
+// the secret file is 0600, a second run refuses to overwrite and says so. And the fail-closed
+// start of a worker and a main robot: keys or --insecure (which says so), never neither.
 
 #include <gtest/gtest.h>
 #include <sys/stat.h>
@@ -21,9 +22,9 @@ struct Result {
   std::string output;
 };
 
-Result Keygen(const std::string& name) {
-  const std::string command =
-      (testing::BinaryDir() / "dgmap").string() + " keygen '" + name + "' 2>&1";
+// Runs `dgmap ARGUMENTS` (shell words) with standard error joined to standard output.
+Result Dgmap(const std::string& arguments) {
+  const std::string command = (testing::BinaryDir() / "dgmap").string() + " " + arguments + " 2>&1";
   Result result;
   FILE* pipe = popen(command.c_str(), "r");
   char buffer[256];
@@ -33,11 +34,18 @@ Result Keygen(const std::string& name) {
   return result;
 }
 
-TEST(KeygenCommand, WritesAPairAndNeverOverwritesIt) {
+Result Keygen(const std::string& name) { return Dgmap("keygen '" + name + "'"); }
+
+std::filesystem::path ScratchDirectory(const std::string& name) {
   const std::filesystem::path directory =
-      std::filesystem::temp_directory_path() / ("dgmap_keygen_test_" + std::to_string(getpid()));
+      std::filesystem::temp_directory_path() / (name + "_" + std::to_string(getpid()));
   std::filesystem::remove_all(directory);
   std::filesystem::create_directories(directory);
+  return directory;
+}
+
+TEST(KeygenCommand, WritesAPairAndNeverOverwritesIt) {
+  const std::filesystem::path directory = ScratchDirectory("dgmap_keygen_test");
   const std::string name = (directory / "robot2").string();
 
   const Result first = Keygen(name);
@@ -55,6 +63,57 @@ TEST(KeygenCommand, WritesAPairAndNeverOverwritesIt) {
                                ".pub: already exists; not overwriting it (remove it first, or "
                                "pick another name)\n");
   EXPECT_EQ(security::ReadSecretKeyFile(name + ".key").secret_z85(), pair.secret_z85());
+  std::filesystem::remove_all(directory);
+}
+
+// A worker that runs for half a second (then SIGTERM): what it says at start.
+Result WorkerForAMoment(const std::string& arguments) {
+  return Dgmap("worker --endpoint 'tcp://127.0.0.1:*' " + arguments +
+               " 2>&1 & sleep 0.5; kill $!; wait");
+}
+
+TEST(SecureStart, AWorkerWithoutKeysOrInsecureRefusesAndSaysHowToMakeKeys) {
+  const Result result = Dgmap("worker --endpoint 'tcp://127.0.0.1:*'");
+  EXPECT_EQ(result.status, 1);
+  EXPECT_NE(result.output.find("will not start"), std::string::npos) << result.output;
+  EXPECT_NE(result.output.find("dgmap keygen NAME"), std::string::npos) << result.output;
+  EXPECT_EQ(result.output.find("listening on"), std::string::npos) << result.output;
+}
+
+TEST(SecureStart, AMainRobotWithWorkersButNoKeysRefusesAndSaysHowToMakeKeys) {
+  const std::filesystem::path out = ScratchDirectory("dgmap_secure_start");
+  const std::string log = (testing::DatasetsDir() / "intel" / "intel.derived.clf.gz").string();
+  for (const std::string mode : {"stateless", "stateful"}) {
+    const Result result = Dgmap("run " + log + " --out " + out.string() + " --quiet --mode " +
+                                mode + " --workers tcp://127.0.0.1:9");
+    EXPECT_EQ(result.status, 1);
+    EXPECT_NE(result.output.find("will not start"), std::string::npos) << result.output;
+    EXPECT_NE(result.output.find("--workers tcp://robot2:5600@robot2.pub"), std::string::npos)
+        << result.output;
+  }
+  std::filesystem::remove_all(out);
+}
+
+TEST(SecureStart, InsecureSaysSoAtStartAndKeysDoNot) {
+  const Result insecure = WorkerForAMoment("--insecure --quiet");
+  EXPECT_NE(insecure.output.find("listening on"), std::string::npos) << insecure.output;
+  EXPECT_NE(insecure.output.find("--insecure: links are plaintext"), std::string::npos)
+      << insecure.output;
+
+  const std::filesystem::path directory = ScratchDirectory("dgmap_secure_worker");
+  ASSERT_EQ(Keygen((directory / "worker").string()).status, 0);
+  std::filesystem::create_directories(directory / "allow");
+  ASSERT_EQ(Keygen((directory / "allow" / "main").string()).status, 0);
+  std::filesystem::remove(directory / "allow" / "main.key");
+  const Result secure = WorkerForAMoment("--secret-key " + (directory / "worker.key").string() +
+                                         " --allow-keys " + (directory / "allow").string());
+  EXPECT_NE(secure.output.find("listening on"), std::string::npos) << secure.output;
+  EXPECT_EQ(secure.output.find("plaintext"), std::string::npos) << secure.output;
+
+  const Result both = Dgmap("worker --endpoint 'tcp://127.0.0.1:*' --insecure --secret-key " +
+                            (directory / "worker.key").string());
+  EXPECT_EQ(both.status, 1);
+  EXPECT_NE(both.output.find("contradicts"), std::string::npos) << both.output;
   std::filesystem::remove_all(directory);
 }
 

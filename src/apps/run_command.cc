@@ -35,6 +35,8 @@ struct RunArguments {
   std::optional<int> local_workers;
   std::optional<int> spawn_workers;
   std::string split;
+  std::string secret_key;
+  bool insecure = false;
   std::optional<double> carmen_fov_degrees;
   std::string beam_layout;
   std::string odom_at_scan;
@@ -56,7 +58,13 @@ void Setup(CLI::App& program) {
   run->add_option("--max-scans", arguments->max_scans, "stop after this many scans of the log");
   run->add_option("--mode", arguments->mode,
                   "threads (default: one matching thread per core) | classical (one thread) | stateless | stateful");
-  run->add_option("--workers", arguments->workers, "comma-separated worker endpoints (tcp://HOST:PORT)");
+  run->add_option("--workers", arguments->workers,
+                  "comma-separated workers, each ENDPOINT@FILE: tcp://HOST:PORT and the worker's "
+                  "public key file (dgmap keygen); ENDPOINT alone with --insecure");
+  run->add_option("--secret-key", arguments->secret_key,
+                  "this robot's key file (NAME.key from dgmap keygen NAME) for the links to workers");
+  run->add_flag("--insecure", arguments->insecure,
+                "plaintext links without authentication (a trusted network only)");
   run->add_option("--local-workers", arguments->local_workers, "matching threads on this computer");
   run->add_option("--spawn-workers", arguments->spawn_workers, "start K worker processes on loopback");
   run->add_option("--split", arguments->split, "stateful: auto or counts per worker, e.g. 10,10,10");
@@ -114,6 +122,9 @@ void Setup(CLI::App& program) {
     if (arguments->local_workers)
       config::SetParameter(p, "local_workers", std::to_string(*arguments->local_workers), "--local-workers");
     if (!arguments->split.empty()) config::SetParameter(p, "split", arguments->split, "--split");
+    if (!arguments->secret_key.empty())
+      config::SetParameter(p, "secret_key", arguments->secret_key, "--secret-key");
+    if (arguments->insecure) config::SetParameter(p, "insecure", "true", "--insecure");
     request.progress = Progress::DetectStyle(stderr, arguments->quiet);
     const RunSummary summary = RunSlam(request);
     constexpr std::size_t kShownWarnings = 10;

@@ -1,32 +1,31 @@
-// `dgmap worker --endpoint tcp://HOST:PORT [--threads T]`: a helping robot's matching service for
+// `dgmap worker --endpoint tcp://HOST:PORT (--secret-key FILE --allow-keys DIR | --insecure)
+// [--threads T]`: a helping robot's matching service for
 // both architectures. It runs until SIGINT/SIGTERM, serves any number of main robots, and can be
 // started before or after them. Its first line on standard output is "dgmap worker: listening on
 // ENDPOINT" (with the port resolved when PORT is *), which is how `--spawn-workers` finds it.
 
 #include <signal.h>
 
-#include <atomic>
 #include <cstdio>
 #include <memory>
 
 #include <spdlog/spdlog.h>
 
 #include "apps/command.h"
+#include "apps/stop_signals.h"
+#include "security/link_security.h"
 #include "transport/link.h"
 #include "transport/worker_server.h"
 
 namespace dgmap::apps {
 namespace {
 
-std::atomic<bool> stop_worker{false};
-
-extern "C" void StopWorker(int) { stop_worker = true; }
-
 struct WorkerArguments {
   transport::WorkerOptions options;
   int cache_mb = 32;
   int max_message_mb = 64;
   bool quiet = false;
+  security::WorkerSecuritySettings security;
 };
 
 void Setup(CLI::App& program) {
@@ -49,22 +48,28 @@ void Setup(CLI::App& program) {
                    "larger messages are refused (default 64 MB)")
       ->check(CLI::Range(1, 2047));
   worker->add_flag("--quiet", arguments->quiet, "log warnings and errors only");
+  worker->add_option("--secret-key", arguments->security.secret_key,
+                     "this worker's key file (NAME.key from dgmap keygen NAME)");
+  worker->add_option("--allow-keys", arguments->security.allow_keys,
+                     "directory of the public keys (.pub) of the main robots it serves");
+  worker->add_flag("--insecure", arguments->security.insecure,
+                   "plaintext without authentication: anyone who reaches the port may use it");
   worker->callback([arguments] {
     transport::LogToStandardError(arguments->quiet ? spdlog::level::warn : spdlog::level::info);
+    const security::LinkSecurity link_security = security::WorkerLinkSecurity(arguments->security);
+    if (!link_security.curve()) spdlog::warn("{}", security::InsecureWarning("worker"));
     arguments->options.cache_bytes = static_cast<std::size_t>(arguments->cache_mb) << 20;
     arguments->options.limits.max_message_bytes =
         static_cast<std::size_t>(arguments->max_message_mb) << 20;
     signal(SIGPIPE, SIG_IGN);
     transport::KeepFreedMemory();
-    stop_worker = false;
-    signal(SIGINT, StopWorker);
-    signal(SIGTERM, StopWorker);
+    const StopSignals stop("dgmap worker");  // ends it within 1 s, busy or not
     transport::WorkerServer server(arguments->options);
     std::printf("dgmap worker: listening on %s\n", server.endpoint().c_str());
     std::fflush(stdout);
     spdlog::info("worker: {} matching thread(s), patch cache {} MB", arguments->options.threads,
                  arguments->cache_mb);
-    server.Serve(stop_worker);
+    server.Serve(StopSignals::flag());
     spdlog::info("worker: stopped");
   });
 }

@@ -193,6 +193,9 @@ const std::vector<Entry>& Entries() {
          }
          return nlohmann::json("odometry");
        }},
+      // The links' security (ours).
+      Text("secret_key", [](Parameters& p) -> std::string& { return p.security.secret_key; }),
+      Flag("insecure", [](Parameters& p) -> bool& { return p.security.insecure; }),
   };
   return entries;
 }

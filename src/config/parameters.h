@@ -40,10 +40,18 @@ struct DistributedOptions {
   std::vector<int> split;  // stateful: particles per worker ("10,10,10"); empty: "auto"
 };
 
+// How the links to workers are secured (docs/SECURITY.md): a CURVE key pair, or plaintext.
+// Neither, with workers to talk to, is refused when the back end is made.
+struct SecurityParameters {
+  std::string secret_key;  // this robot's NAME.key from `dgmap keygen NAME`
+  bool insecure = false;   // plaintext without authentication (a trusted network only)
+};
+
 struct Parameters {
   filter::SlamOptions slam;
   NodeOptions node;
   DistributedOptions distributed;
+  SecurityParameters security;
 };
 
 class ParameterError : public std::runtime_error {

@@ -127,7 +127,8 @@ std::vector<Parameter> ReadPrivateParameters(const ros::NodeHandle& private_nh,
       throw std::runtime_error(
           "unknown ROS parameter " + full_name +
           " (dgmap_node takes slam_gmapping's parameters, mode, workers, "
-          "local_workers, seed, trajectory_file, scan_queue_size, tf_timeout)");
+          "local_workers, secret_key, insecure, seed, trajectory_file, scan_queue_size, "
+          "tf_timeout)");
     }
   }
   return parameters;

@@ -140,6 +140,27 @@ TEST(SlamBridge, BadParametersNameTheirOrigin) {
   EXPECT_THROW(SlamBridge({{"mode", "stateless", "x"}}), std::runtime_error);
 }
 
+// The node's parameters secret_key and insecure are the CLI's --secret-key and --insecure: a node
+// with workers and neither refuses to start and says how to make keys.
+TEST(SlamBridge, WorkersWithoutKeysOrInsecureAreRefused) {
+  try {
+    SlamBridge({{"mode", "stateless", "x"}, {"workers", "tcp://127.0.0.1:9", "y"}});
+    FAIL() << "a node with workers but no keys must not start";
+  } catch (const std::runtime_error& error) {
+    EXPECT_NE(std::string(error.what()).find("dgmap keygen NAME"), std::string::npos)
+        << error.what();
+  }
+  try {
+    SlamBridge({{"mode", "stateless", "x"},
+                {"workers", "tcp://127.0.0.1:9@/nonexistent/robot2.pub", "y"},
+                {"secret_key", "/nonexistent/robot1.key", "z"}});
+    FAIL() << "a missing key file must not start";
+  } catch (const std::runtime_error& error) {
+    EXPECT_NE(std::string(error.what()).find("/nonexistent/robot2.pub"), std::string::npos)
+        << error.what();
+  }
+}
+
 // The node must compute what `dgmap run` computes from the same frames: same trajectory file,
 // byte for byte, and the same map.
 TEST(SlamBridge, SameTrajectoryAndMapAsTheSession) {

@@ -7,6 +7,7 @@
 #include <sys/socket.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cstring>
 #include <functional>
 #include <string>
@@ -32,6 +33,9 @@ inline WorkerProcess SpawnWorker(std::vector<std::string> extra = {"--quiet"},
                                  std::string port = "*") {
   SpawnOptions options;
   options.extra = std::move(extra);
+  // The back ends these tests make talk plaintext (a secure test passes its own keys).
+  if (std::find(options.extra.begin(), options.extra.end(), "--secret-key") == options.extra.end())
+    options.extra.push_back("--insecure");
   options.port = std::move(port);
   return WorkerProcess::Spawn(DgmapProgram(), options);
 }

@@ -10,6 +10,10 @@
   <arg name="mode" default="classical"/>
   <arg name="workers" default=""/>
   <arg name="local_workers" default="0"/>
+  <!-- Ours: the links to workers (docs/SECURITY.md): workers as ENDPOINT@FILE.pub and this
+       robot's NAME.key from `dgmap keygen NAME`, or insecure:=true for plaintext. -->
+  <arg name="secret_key" default=""/>
+  <arg name="insecure" default="false"/>
   <arg name="seed" default="0"/>
   <!-- Ours: write the final trajectory (TUM, one pose per scan) here at shutdown; "" = don't. -->
   <arg name="trajectory_file" default=""/>
@@ -72,6 +76,8 @@
     <param name="mode" value="$(arg mode)"/>
     <param name="workers" value="$(arg workers)"/>
     <param name="local_workers" value="$(arg local_workers)"/>
+    <param name="secret_key" value="$(arg secret_key)"/>
+    <param name="insecure" value="$(arg insecure)"/>
     <param name="seed" value="$(arg seed)"/>
     <param name="trajectory_file" value="$(arg trajectory_file)"/>
   </node>
