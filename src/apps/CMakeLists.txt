@@ -1,13 +1,16 @@
 find_package(nlohmann_json REQUIRED)
 find_package(CLI11 REQUIRED)
+# spdlog as the compiled library, as the layers use it: a header-only copy in the program would
+# hold a second logger registry, and its lines would ignore LogToStandardError (stdout, --quiet).
+find_package(spdlog REQUIRED)
 # Every *_command.cc registers one sub-command of `dgmap` (see command.h).
 file(GLOB DGMAP_COMMAND_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_command.cc)
 # Starting `dgmap worker` processes (--spawn-workers, and the transport tests).
 add_library(dgmap_worker_process worker_process.cc)
 target_link_libraries(dgmap_worker_process PRIVATE dgmap_warnings)
-add_library(dgmap_run run_pipeline.cc backend_factory.cc progress.cc)
+add_library(dgmap_run run_pipeline.cc backend_factory.cc progress.cc stop_signals.cc)
 target_compile_definitions(dgmap_run PRIVATE DGMAP_VERSION="${PROJECT_VERSION}")
-target_link_libraries(dgmap_run PUBLIC dgmap_app_libraries dgmap_worker_process
+target_link_libraries(dgmap_run PUBLIC dgmap_app_libraries dgmap_worker_process spdlog::spdlog
   PRIVATE dgmap_warnings)
 add_executable(dgmap dgmap_main.cc ${DGMAP_COMMAND_SOURCES})
 target_compile_definitions(dgmap PRIVATE DGMAP_VERSION="${PROJECT_VERSION}")
@@ -29,3 +32,6 @@ add_dependencies(keygen_command_test dgmap)
 # Issue 15's failure class: the corridor world with heading-drift odometry, through the program.
 dgmap_test(corridor_accuracy_test SOURCES corridor_accuracy_test.cc LIBS nlohmann_json::nlohmann_json)
 add_dependencies(corridor_accuracy_test dgmap)
+
+dgmap_test(stop_signals_test SOURCES stop_signals_test.cc LIBS dgmap_run)
+add_dependencies(stop_signals_test dgmap)
