@@ -2,14 +2,13 @@
 
 #include <sys/resource.h>
 
-#include <atomic>
 #include <chrono>
-#include <csignal>
 #include <fstream>
 
 #include <nlohmann/json.hpp>
 
 #include "apps/backend_factory.h"
+#include "apps/stop_signals.h"
 #include "eval/metric.h"
 #include "eval/trajectory_io.h"
 #include "filter/slam_session.h"
@@ -22,29 +21,6 @@
 
 namespace dgmap::apps {
 namespace {
-
-std::atomic<bool> stop_requested{false};
-
-void RequestStop(int) { stop_requested = true; }
-
-// Installs SIGINT/SIGTERM handlers for the run and restores the previous ones afterwards, so an
-// interrupted run still writes what it has computed.
-class StopOnSignal {
- public:
-  StopOnSignal() {
-    stop_requested = false;
-    previous_int_ = std::signal(SIGINT, RequestStop);
-    previous_term_ = std::signal(SIGTERM, RequestStop);
-  }
-  ~StopOnSignal() {
-    std::signal(SIGINT, previous_int_);
-    std::signal(SIGTERM, previous_term_);
-  }
-
- private:
-  void (*previous_int_)(int);
-  void (*previous_term_)(int);
-};
 
 double PeakMemoryMegabytes() {
   rusage usage{};
@@ -95,9 +71,10 @@ RunSummary RunSlam(const RunRequest& request) {
   double slam_seconds = 0.0;
   Progress progress(request.progress, log.frames.size());
   {
-    StopOnSignal stop_on_signal;
+    // Ctrl-C / SIGTERM: stop after this scan and write what was computed, within 1 s.
+    const StopSignals stop_signals("dgmap run");
     for (std::size_t i = 0; i < log.frames.size(); ++i) {
-      if (stop_requested) {
+      if (stop_signals.requested()) {
         summary.interrupted = true;
         break;
       }
