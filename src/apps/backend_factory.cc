@@ -121,15 +121,20 @@ BackendHandle MakeBackend(const config::Parameters& parameters, int spawn_worker
   handle.resources = spawned;
   std::vector<std::string> endpoints;
   for (const security::WorkerAddress& worker : links.workers) endpoints.push_back(worker.endpoint);
+  transport::MainSecurity security{links.security, {}};
+  for (const security::WorkerAddress& worker : links.workers)
+    if (worker.key) security.worker_keys.push_back(*worker.key);
   std::unique_ptr<transport::DistributedBackend> backend;
   if (distributed.mode == config::Mode::kStateless) {
     transport::StatelessOptions options;
     options.endpoints = endpoints;
+    options.security = security;
     options.local_threads = distributed.local_workers;
     backend = transport::MakeBackend(options);
   } else {
     transport::StatefulOptions options;
     options.endpoints = endpoints;
+    options.security = security;
     options.local_threads = distributed.local_workers;
     options.split = distributed.split;
     backend = transport::MakeBackend(options);

@@ -26,6 +26,11 @@ struct WorkerArguments {
   int max_message_mb = 64;
   bool quiet = false;
   security::WorkerSecuritySettings security;
+  int session_idle_seconds = 120;
+  struct {
+    int heartbeat_interval_ms = 1000;
+    int heartbeat_timeout_ms = 5000;
+  } liveness;
 };
 
 void Setup(CLI::App& program) {
@@ -48,6 +53,20 @@ void Setup(CLI::App& program) {
                    "larger messages are refused (default 64 MB)")
       ->check(CLI::Range(1, 2047));
   worker->add_flag("--quiet", arguments->quiet, "log warnings and errors only");
+  worker
+      ->add_option("--session-idle-s", arguments->session_idle_seconds,
+                   "a main robot silent this long loses its session and cached maps here "
+                   "(default 120 s), whatever its session is doing")
+      ->check(CLI::Range(1, 86400));
+  worker
+      ->add_option("--heartbeat-ms", arguments->liveness.heartbeat_interval_ms,
+                   "ZeroMQ heartbeat interval of every link (default 1000 ms)")
+      ->check(CLI::Range(100, 60000));
+  worker
+      ->add_option(
+          "--heartbeat-timeout-ms", arguments->liveness.heartbeat_timeout_ms,
+          "a peer silent this long (no heartbeat either) is disconnected (default 5000 ms)")
+      ->check(CLI::Range(200, 600000));
   worker->add_option("--secret-key", arguments->security.secret_key,
                      "this worker's key file (NAME.key from dgmap keygen NAME)");
   worker->add_option("--allow-keys", arguments->security.allow_keys,
@@ -56,8 +75,16 @@ void Setup(CLI::App& program) {
                    "plaintext without authentication: anyone who reaches the port may use it");
   worker->callback([arguments] {
     transport::LogToStandardError(arguments->quiet ? spdlog::level::warn : spdlog::level::info);
-    const security::LinkSecurity link_security = security::WorkerLinkSecurity(arguments->security);
-    if (!link_security.curve()) spdlog::warn("{}", security::InsecureWarning("worker"));
+    arguments->options.security = security::WorkerLinkSecurity(arguments->security);
+    arguments->options.session_idle = std::chrono::seconds(arguments->session_idle_seconds);
+    transport::LinkLiveness liveness;
+    liveness.heartbeat_interval =
+        std::chrono::milliseconds(arguments->liveness.heartbeat_interval_ms);
+    liveness.heartbeat_timeout =
+        std::chrono::milliseconds(arguments->liveness.heartbeat_timeout_ms);
+    transport::Link::SetLiveness(liveness);
+    if (!arguments->options.security.curve())
+      spdlog::warn("{}", security::InsecureWarning("worker"));
     arguments->options.cache_bytes = static_cast<std::size_t>(arguments->cache_mb) << 20;
     arguments->options.limits.max_message_bytes =
         static_cast<std::size_t>(arguments->max_message_mb) << 20;

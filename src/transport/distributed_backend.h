@@ -14,13 +14,24 @@
 #include <nlohmann/json.hpp>
 
 #include "filter/matching_backend.h"
+#include "security/link_security.h"
 #include "transport/codec.h"
 
 namespace dgmap::transport {
 
+// The security of a main robot's links: plaintext, or CURVE with this robot's key pair and each
+// worker's public key (in endpoint order), which is also the allow-list of its CURVE servers.
+struct MainSecurity {
+  security::LinkSecurity links;
+  std::vector<security::PublicKey> worker_keys;  // CURVE: one per endpoint
+  // Throws std::invalid_argument unless plaintext or one key per endpoint.
+  void Check(std::size_t endpoints) const;
+};
+
 struct StatelessOptions {
   std::vector<std::string> endpoints;  // workers (tcp://HOST:PORT)
-  int local_threads = 0;               // executors that match in this process (shared memory)
+  MainSecurity security;
+  int local_threads = 0;  // executors that match in this process (shared memory)
   std::chrono::milliseconds request_timeout{2000};
   std::chrono::milliseconds retry_interval{250};  // a silent worker is pinged this often
   std::chrono::milliseconds join_wait{1500};      // Start waits this long for first Pongs
@@ -42,7 +53,8 @@ struct StatefulPolicy {
 };
 
 struct StatefulOptions : StatefulPolicy {
-  std::vector<std::string> endpoints;         // workers (tcp://HOST:PORT)
+  std::vector<std::string> endpoints;  // workers (tcp://HOST:PORT)
+  MainSecurity security;
   std::chrono::milliseconds join_wait{1500};  // Start waits this long for first Pongs
   // The address workers connect back to; empty: the address they see our control messages from.
   std::string advertised_host;

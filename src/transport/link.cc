@@ -1,5 +1,7 @@
 #include "transport/link.h"
 
+#include "transport/distributed_backend.h"
+
 #include <malloc.h>
 #include <sys/eventfd.h>
 #include <sys/resource.h>
@@ -14,6 +16,14 @@
 
 namespace dgmap::transport {
 
+void MainSecurity::Check(std::size_t endpoints) const {
+  if (links.curve() && worker_keys.size() != endpoints)
+    throw std::invalid_argument(std::to_string(worker_keys.size()) + " worker keys for " +
+                                std::to_string(endpoints) + " workers");
+  if (!links.curve() && !worker_keys.empty())
+    throw std::invalid_argument("worker keys without a key pair of our own");
+}
+
 std::string MemberTopic(std::uint32_t member) {
   std::string topic = "m";  // (not "m" + …: GCC 12 warns falsely about that, -Wrestrict)
   topic += std::to_string(member);
@@ -27,8 +37,50 @@ Link::Link(zmq::context_t& context, zmq::socket_type type, std::string name,
   Open();
 }
 
+namespace {
+std::mutex liveness_mutex;
+LinkLiveness liveness;
+}  // namespace
+
+void Link::SetLiveness(const LinkLiveness& new_liveness) {
+  std::lock_guard lock(liveness_mutex);
+  liveness = new_liveness;
+}
+
+void Link::UseCurveServer(const security::ZapAuthenticator& zap, const security::KeyPair& own) {
+  if (&zap.context() != context_)
+    throw std::logic_error("Link " + name_ + ": the ZAP handler is on another context");
+  zap_ = &zap;
+  own_key_ = own;
+  server_key_.reset();
+  Open();
+}
+
+void Link::UseCurveClient(const security::KeyPair& own, const security::PublicKey& server) {
+  zap_ = nullptr;
+  own_key_ = own;
+  server_key_ = server;
+  Open();
+}
+
 void Link::Open() {
-  socket_ = zmq::socket_t(*context_, type_);
+  // A CURVE server only through OpenCurveServer: it refuses to make one without a running ZAP
+  // handler (libzmq would accept every client key then).
+  socket_ = zap_ != nullptr ? security::OpenCurveServer(*zap_, type_, *own_key_)
+                            : zmq::socket_t(*context_, type_);
+  if (server_key_) security::ConfigureCurveClient(socket_, *own_key_, *server_key_);
+  LinkLiveness alive;
+  {
+    std::lock_guard lock(liveness_mutex);
+    alive = liveness;
+  }
+  socket_.set(zmq::sockopt::heartbeat_ivl, static_cast<int>(alive.heartbeat_interval.count()));
+  socket_.set(zmq::sockopt::heartbeat_timeout, static_cast<int>(alive.heartbeat_timeout.count()));
+  socket_.set(zmq::sockopt::heartbeat_ttl, static_cast<int>(alive.heartbeat_timeout.count()));
+  socket_.set(zmq::sockopt::tcp_keepalive, 1);
+  socket_.set(zmq::sockopt::tcp_keepalive_idle, alive.keepalive_idle_seconds);
+  socket_.set(zmq::sockopt::tcp_keepalive_intvl, 2);
+  socket_.set(zmq::sockopt::tcp_keepalive_cnt, 3);
   socket_.set(zmq::sockopt::linger, 0);  // a closed socket never blocks the process
   socket_.set(zmq::sockopt::maxmsgsize, static_cast<std::int64_t>(limits_.max_message_bytes));
   socket_.set(zmq::sockopt::sndhwm, 100000);
@@ -89,6 +141,7 @@ Link::Reception Link::Receive(Frame& frame) {
   } catch (const zmq::error_t&) {
     frame.peer_address.clear();  // not over tcp
   }
+  frame.peer_key = security::AuthenticatedKey(body).value_or(std::string());
   const bool valid = Guarded(name_, [&] {
     if (parts.size() != expected)
       throw DecodeError("a message of " + std::to_string(parts.size()) + " parts");

@@ -8,6 +8,7 @@
 #include <cstdint>
 #include <functional>
 #include <mutex>
+#include <optional>
 #include <span>
 #include <string>
 #include <string_view>
@@ -16,6 +17,8 @@
 #include <spdlog/spdlog.h>
 #include <zmq.hpp>
 
+#include "security/curve_keys.h"
+#include "security/zap_authenticator.h"
 #include "transport/accounting.h"
 #include "transport/validate.h"
 
@@ -26,6 +29,16 @@ struct Frame {
   std::size_t bytes = 0;
   std::string route;         // ROUTER: the sender's identity; SUB: the topic
   std::string peer_address;  // the sender's address as seen here (tcp), or ""
+  std::string peer_key;      // CURVE servers: the sender's authenticated public key (Z85), or ""
+};
+
+// How long a link waits for a silent peer (every socket: ZMTP heartbeats and TCP keepalive). A
+// peer that has sent nothing, not even a heartbeat, for `heartbeat_timeout` is disconnected (a
+// SIGSTOPped process, a cut link); TCP keepalive finds a dead host under idle sockets.
+struct LinkLiveness {
+  std::chrono::milliseconds heartbeat_interval{1000};  // ZMQ_HEARTBEAT_IVL
+  std::chrono::milliseconds heartbeat_timeout{5000};   // ZMQ_HEARTBEAT_TIMEOUT and _TTL
+  int keepalive_idle_seconds = 10;                     // TCP_KEEPIDLE (then 3 probes 2 s apart)
 };
 
 // The Stateful broadcast's topics: one member's, and everybody's.
@@ -39,6 +52,11 @@ class Link {
        std::uint64_t run = 0);
 
   void Bind(const std::string& endpoint) { socket_.bind(endpoint); }
+  // CURVE (docs/SECURITY.md), before Bind: a server whose clients `zap` checks (it must outlive
+  // the link); before Connect: a client that talks only to the holder of `server`'s secret key.
+  void UseCurveServer(const security::ZapAuthenticator& zap, const security::KeyPair& own);
+  void UseCurveClient(const security::KeyPair& own, const security::PublicKey& server);
+  static void SetLiveness(const LinkLiveness& liveness);  // for the links opened afterwards
   // immediate: sends fail while no connection is up, instead of waiting in a queue.
   void Connect(const std::string& endpoint, bool immediate = false);
   void Subscribe(std::string_view topic) { socket_.set(zmq::sockopt::subscribe, topic); }
@@ -67,6 +85,9 @@ class Link {
   void Open();
 
   zmq::context_t* context_;
+  const security::ZapAuthenticator* zap_ = nullptr;
+  std::optional<security::KeyPair> own_key_;
+  std::optional<security::PublicKey> server_key_;
   zmq::socket_type type_;
   std::string name_;
   DecodeLimits limits_;

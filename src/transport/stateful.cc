@@ -13,6 +13,9 @@ namespace {
 constexpr int kNobody = -2;
 
 // The (member, epoch) a message from a member names itself by: its fields of those names.
+
+}  // namespace
+
 std::optional<std::pair<std::uint32_t, std::uint32_t>> SenderOf(const wire::Envelope& envelope) {
   if (envelope.body_case() == wire::Envelope::BODY_NOT_SET) return std::nullopt;
   const auto* field = wire::Envelope::descriptor()->FindFieldByNumber(envelope.body_case());
@@ -23,8 +26,6 @@ std::optional<std::pair<std::uint32_t, std::uint32_t>> SenderOf(const wire::Enve
   return std::pair(body.GetReflection()->GetUInt32(body, member),
                    body.GetReflection()->GetUInt32(body, epoch));
 }
-
-}  // namespace
 
 Coordinator::Coordinator(int members, StatefulPolicy policy, Accounting& accounting,
                          ParticleStore& store, wire::StartPackage start)

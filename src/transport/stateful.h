@@ -6,6 +6,7 @@
 
 #include <chrono>
 #include <cstdint>
+#include <optional>
 #include <span>
 #include <string>
 #include <utility>
@@ -17,6 +18,9 @@
 #include "transport/validate.h"
 
 namespace dgmap::transport {
+
+// The (member, epoch) a message of the Stateful protocol says it comes from, if its kind has them.
+std::optional<std::pair<std::uint32_t, std::uint32_t>> SenderOf(const wire::Envelope& envelope);
 
 // What the coordinator needs of the Particle Container (the back end's, or a test's).
 class ParticleStore {

@@ -39,8 +39,11 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
  public:
   explicit StatefulBackend(StatefulOptions stateful_options)
       : options(std::move(stateful_options)),
-        run_id_(FreshIdentifier()),
+        run_id_((options.security.Check(options.endpoints.size()), FreshIdentifier())),
         accounting("stateful", options.endpoints),
+        zap(options.security.links.curve() ? std::make_unique<security::ZapAuthenticator>(
+                                                 context, options.security.links.allowed)
+                                           : nullptr),
         pub(context, zmq::socket_type::pub, "stateful broadcast", options.limits, run_id_),
         pull(context, zmq::socket_type::pull, "stateful recipient", options.limits, run_id_),
         peers(options.endpoints.size(), PatchLedger::kNobody),
@@ -49,6 +52,10 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
       throw std::invalid_argument("split has " + std::to_string(options.split.size()) +
                                   " counts for " + std::to_string(options.endpoints.size()) +
                                   " workers");
+    if (zap) {  // the workers connect to these two: CURVE servers for the workers' keys
+      pub.UseCurveServer(*zap, *options.security.links.own);
+      pull.UseCurveServer(*zap, *options.security.links.own);
+    }
     pub.Bind("tcp://*:*");
     pull.Bind("tcp://*:*");
     pub.Charge(&accounting, Accounting::kLocal);
@@ -56,6 +63,9 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
       controls.emplace_back(context, zmq::socket_type::dealer,
                             "stateful control " + options.endpoints[m], options.limits, run_id_);
       controls.back().Charge(&accounting, static_cast<int>(m));
+      if (zap)
+        controls.back().UseCurveClient(*options.security.links.own,
+                                       options.security.worker_keys[m]);
     }
   }
 
@@ -142,6 +152,7 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
     Poll(items, ran_task ? std::chrono::milliseconds(0)
                          : std::chrono::duration_cast<std::chrono::milliseconds>(wait));
     pull.Drain([this](const Frame& frame) {
+      CheckSender(frame);
       coordinator->OnPushed(frame.envelope, frame.bytes, Clock::now());
     });
     for (std::size_t m = 0; m < controls.size(); ++m)
@@ -153,6 +164,18 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
     ran_task = pool.threads() == 0 && pool.RunOne();  // no local threads: rescues run here
     coordinator->Tick(Clock::now());
     Execute(coordinator->TakeOutput());
+  }
+
+  // CURVE: a pushed message counts only from the key of the worker that holds the member it
+  // names (an allowed worker cannot forge another member's replies).
+  void CheckSender(const Frame& frame) const {
+    if (!zap) return;
+    const auto sender = SenderOf(frame.envelope);
+    if (!sender || sender->first >= options.security.worker_keys.size()) return;  // refused later
+    if (frame.peer_key != options.security.worker_keys[sender->first].z85())
+      throw DecodeError("a " + std::string(KindName(frame.envelope)) + " for member " +
+                        std::to_string(sender->first) + " from key " + frame.peer_key +
+                        ", which is not that member's worker");
   }
 
   void Execute(Coordinator::Output output) {
@@ -240,6 +263,8 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
   std::uint64_t run_id_;
   Accounting accounting;
   zmq::context_t context;
+  // CURVE: the ZAP handler, before every CURVE socket and destroyed after them (member order).
+  std::unique_ptr<security::ZapAuthenticator> zap;
   Link pub, pull;
   std::vector<Link> controls;
   std::optional<Coordinator> coordinator;

@@ -71,7 +71,7 @@ class StatelessBackend final : public DistributedBackend {
  public:
   explicit StatelessBackend(StatelessOptions stateless_options)
       : options(std::move(stateless_options)),
-        run_id_(FreshIdentifier()),
+        run_id_((options.security.Check(options.endpoints.size()), FreshIdentifier())),
         accounting("stateless", options.endpoints),
         local_busy(static_cast<std::size_t>(std::max(0, options.local_threads)), false),
         pool(std::max(0, options.local_threads)) {
@@ -83,6 +83,10 @@ class StatelessBackend final : public DistributedBackend {
                          Link(context, zmq::socket_type::dealer, "stateless requester " + endpoint,
                               options.limits, run_id_)});
       remotes.back().link.Charge(&accounting, index);
+      if (options.security.links.curve())
+        remotes.back().link.UseCurveClient(
+            *options.security.links.own,
+            options.security.worker_keys[static_cast<std::size_t>(index)]);
     }
   }
 

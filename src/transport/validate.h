@@ -11,7 +11,8 @@
 
 namespace dgmap::transport {
 
-inline constexpr std::uint32_t kProtocolVersion = 1;
+// 2: CURVE-authenticated links; the worker connects back only to the address it saw.
+inline constexpr std::uint32_t kProtocolVersion = 2;
 
 // Throws DecodeError unless the envelope is of this protocol version, has a body, and the body
 // passes its kind's validator.

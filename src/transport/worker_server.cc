@@ -37,11 +37,15 @@ struct WorkerServer::Impl {
 
   explicit Impl(const WorkerOptions& worker_options)
       : options(worker_options),
+        zap(options.security.curve()
+                ? std::make_unique<security::ZapAuthenticator>(context, options.security.allowed)
+                : nullptr),
         router(context, zmq::socket_type::router, "worker", options.limits),
         cache(options.cache_bytes),
         instance(FreshIdentifier()),
         // One thread: match on the I/O thread itself, between polls (no hand-over, no wake-ups).
         pool(options.threads > 1 ? options.threads : 0) {
+    if (zap) router.UseCurveServer(*zap, *options.security.own);
     router.Bind(options.endpoint);
     endpoint = router.LastEndpoint();
   }
@@ -68,10 +72,20 @@ struct WorkerServer::Impl {
   // sessions' control messages (resends and Particles come this way).
   void HandleControl(Frame& frame) {
     const std::uint64_t run = frame.envelope.run_id();
+    CheckOwner(run, frame);
     switch (frame.envelope.body_case()) {
       case wire::Envelope::kWorkPackage:
         stateless_runs[run] = Clock::now();
-        return pool.Post([this, identity = frame.route, request = std::move(frame.envelope)] {
+        return pool.Post([this, identity = frame.route, request = std::move(frame.envelope),
+                          received = Clock::now()] {
+          // Queued past its deadline: its main robot has given up on it (and asked again).
+          if (Clock::now() - received > options.package_deadline) {
+            spdlog::info(
+                "worker: a WorkPackage of run {:016x} waited {} ms: skipped", request.run_id(),
+                std::chrono::duration_cast<std::chrono::milliseconds>(Clock::now() - received)
+                    .count());
+            return;
+          }
           auto reply = std::make_shared<wire::Envelope>(RunPackage(request));
           inbox.Post([this, identity, reply] {
             if (reply->body_case() != wire::Envelope::BODY_NOT_SET) router.Send(*reply, identity);
@@ -80,7 +94,7 @@ struct WorkerServer::Impl {
       case wire::Envelope::kPing:
         return ReplyPong(frame.route, run, frame.envelope.ping().nonce());
       case wire::Envelope::kStartPackage:
-        StartSession(run, frame.envelope.start_package(), frame.peer_address);
+        StartSession(run, frame.envelope.start_package(), frame.peer_address, frame.peer_key);
         return ReplyPong(frame.route, run, 0);
       case wire::Envelope::kEndSession:
         if (sessions.erase(run) > 0) spdlog::info("worker: run {:016x} ended its session", run);
@@ -95,6 +109,23 @@ struct WorkerServer::Impl {
     Send(it->second, it->second.machine->OnMessage(frame.envelope, Clock::now()));
   }
 
+  // A run belongs to the key that started it (its first WorkPackage or StartPackage): messages
+  // of that run from any other key are refused (CURVE; plaintext peers all have the key "").
+  void CheckOwner(std::uint64_t run, const Frame& frame) {
+    const auto kind = frame.envelope.body_case();
+    const bool claims =
+        kind == wire::Envelope::kWorkPackage || kind == wire::Envelope::kStartPackage;
+    auto it = owners.find(run);
+    if (it == owners.end()) {
+      if (claims) owners.emplace(run, frame.peer_key);
+      return;
+    }
+    if (it->second != frame.peer_key)
+      throw DecodeError("a " + std::string(KindName(frame.envelope)) + " for run " +
+                        std::to_string(run) + " from key " + frame.peer_key +
+                        ", not from the key that started the run");
+  }
+
   void ReplyPong(const std::string& identity, std::uint64_t run, std::uint64_t nonce) {
     wire::Envelope envelope;
     envelope.set_run_id(run);
@@ -103,6 +134,8 @@ struct WorkerServer::Impl {
     pong.set_instance(instance);
     pong.set_threads(static_cast<std::uint32_t>(std::max(1, pool.threads())));
     *pong.mutable_load() = ProcessLoad(0.0);
+    pong.set_sessions(static_cast<std::uint32_t>(sessions.size()));
+    pong.set_runs(static_cast<std::uint32_t>(owners.size()));
     if (auto it = sessions.find(run); it != sessions.end()) {
       pong.set_in_session(true);
       pong.set_member(it->second.machine->member());
@@ -112,15 +145,23 @@ struct WorkerServer::Impl {
     router.Send(envelope, identity);
   }
 
-  void StartSession(std::uint64_t run, const wire::StartPackage& start, const std::string& peer) {
-    const std::string host = start.main_host().empty() ? peer : start.main_host();
-    if (host.empty()) throw DecodeError("a StartPackage without a host, and no peer address");
+  // Connects back to the address the StartPackage came from (never to a host a message names:
+  // start.main_host is ignored), as a CURVE client of the key that sent it.
+  void StartSession(std::uint64_t run, const wire::StartPackage& start, const std::string& peer,
+                    const std::string& peer_key) {
+    const std::string& host = peer;
+    if (host.empty()) throw DecodeError("a StartPackage from no peer address (not over tcp)");
     const std::string address =
         "tcp://" + (host.find(':') != std::string::npos ? "[" + host + "]" : host) + ":";
     Session session{std::make_shared<WorkerSession>(run, start, Clock::now(), cache, ProcessLoad,
                                                     options.limits),
                     Link(context, zmq::socket_type::sub, "worker broadcast", options.limits, run),
                     Link(context, zmq::socket_type::push, "worker push", options.limits, run)};
+    if (zap) {
+      const security::PublicKey main_key = security::PublicKey::FromZ85(peer_key, "peer key");
+      session.sub.UseCurveClient(*options.security.own, main_key);
+      session.push.UseCurveClient(*options.security.own, main_key);
+    }
     session.sub.Subscribe(kAllTopic);
     session.sub.Subscribe(MemberTopic(start.member()));
     session.sub.Connect(address + std::to_string(start.broadcast_port()));
@@ -141,7 +182,18 @@ struct WorkerServer::Impl {
     for (SessionTask& task : output.tasks)
       pool.Post([this, machine = session.machine, task] {
         const auto start = Clock::now();
-        const matching::MatchResult result = machine->Compute(task);
+        matching::MatchResult result;
+        // A task that fails ends its session (the main robot resynchronises or rescues); it
+        // must not end the worker, nor leave a session processing forever.
+        if (!Guarded("worker task", [&] { result = machine->Compute(task); })) {
+          return inbox.Post([this, machine] {
+            auto it = sessions.find(machine->run());
+            if (it == sessions.end() || it->second.machine != machine) return;
+            spdlog::warn("worker: a task of run {:016x} failed: session dropped", machine->run());
+            cache.Drop(machine->run());
+            sessions.erase(it);
+          });
+        }
         const double busy = Seconds(Clock::now() - start);
         inbox.Post([this, machine, task, result, busy] {
           auto it = sessions.find(machine->run());
@@ -259,6 +311,7 @@ struct WorkerServer::Impl {
 
   void Forget(std::uint64_t run) {
     cache.Drop(run);
+    owners.erase(run);
     std::lock_guard lock(last_maps_mutex);
     std::erase_if(last_maps, [run](const auto& entry) { return entry.first.first == run; });
   }
@@ -273,12 +326,14 @@ struct WorkerServer::Impl {
     }
     for (auto it = sessions.begin(); it != sessions.end();) {
       const WorkerSession& session = *it->second.machine;
-      const bool idle = now - session.last_heard() > options.session_idle && !session.processing();
+      // Also while processing: a session whose main robot has gone is dropped whatever it does.
+      const bool idle = now - session.last_heard() > options.session_idle;
       if (idle) {
         spdlog::info(
             "worker: run {:016x} silent for {} s: session dropped", it->first,
             std::chrono::duration_cast<std::chrono::seconds>(options.session_idle).count());
         cache.Drop(it->first);
+        if (!stateless_runs.contains(it->first)) owners.erase(it->first);
       }
       it = idle ? sessions.erase(it) : std::next(it);
     }
@@ -286,12 +341,15 @@ struct WorkerServer::Impl {
 
   WorkerOptions options;
   zmq::context_t context;
+  // CURVE: the ZAP handler, before every CURVE socket and destroyed after them (member order).
+  std::unique_ptr<security::ZapAuthenticator> zap;
   Link router;
   std::string endpoint;
   PatchCache cache;
   std::uint64_t instance;
   std::map<std::uint64_t, Session> sessions;
   std::map<std::uint64_t, Clock::time_point> stateless_runs;  // last WorkPackage of each run
+  std::map<std::uint64_t, std::string> owners;                // the key that started each run
   Inbox inbox;
 
   std::mutex last_maps_mutex;

@@ -12,6 +12,7 @@
 #include <memory>
 #include <string>
 
+#include "security/link_security.h"
 #include "transport/codec.h"
 
 namespace dgmap::transport {
@@ -23,6 +24,11 @@ struct WorkerOptions {
   DecodeLimits limits;
   // A session (or a Stateless run's maps) whose main robot has been silent this long is dropped.
   std::chrono::milliseconds session_idle{120000};
+  // A WorkPackage still queued this long after it came is skipped: its main robot's request
+  // timeout (2 s by default) has passed, and it has asked again or elsewhere.
+  std::chrono::milliseconds package_deadline{2000};
+  // CURVE with the main robots' keys it accepts, or plaintext (docs/SECURITY.md).
+  security::LinkSecurity security;
 };
 
 class WorkerServer {
