@@ -3,7 +3,7 @@
 # all of them go into fuzz_replay_test, which runs every corpus file through its target.
 file(GLOB DGMAP_FUZZ_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_fuzz.cc)
 # What the targets may call; a target for the transport adds dgmap_transport here.
-set(DGMAP_FUZZ_LIBRARIES dgmap_io)
+set(DGMAP_FUZZ_LIBRARIES dgmap_io dgmap_transport)
 
 if(DGMAP_FUZZ)
   foreach(source ${DGMAP_FUZZ_SOURCES})

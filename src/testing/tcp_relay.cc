@@ -81,6 +81,7 @@ struct TcpRelay::State {
   bool cut_requested = false;
   RelayImpairment impairment;
   Counters counters;
+  std::string captured;
 
   std::mt19937_64 random;
   std::list<Connection> connections;  // relay thread only
@@ -181,6 +182,11 @@ TcpRelay::Counters TcpRelay::counters() const {
   return state_->counters;
 }
 
+std::string TcpRelay::Captured() const {
+  std::lock_guard lock(state_->mutex);
+  return state_->captured;
+}
+
 void TcpRelay::State::Accept() {
   for (;;) {
     const int client = accept4(listen_fd, nullptr, nullptr, SOCK_CLOEXEC);
@@ -191,8 +197,7 @@ void TcpRelay::State::Accept() {
     address.sin_port = htons(static_cast<std::uint16_t>(target_port));
     inet_pton(AF_INET, target_host.c_str(), &address.sin_addr);
     // The target is local: a blocking connect returns at once (refused or accepted).
-    if (server < 0 ||
-        connect(server, reinterpret_cast<sockaddr*>(&address), sizeof address) != 0) {
+    if (server < 0 || connect(server, reinterpret_cast<sockaddr*>(&address), sizeof address) != 0) {
       if (server >= 0) close(server);
       close(client);
       continue;
@@ -233,6 +238,10 @@ void TcpRelay::State::Read(Direction& direction, Connection& connection,
   direction.queue.push_back(std::move(chunk));
   std::lock_guard lock(mutex);
   counters.peak_queued_bytes = std::max(counters.peak_queued_bytes, direction.queued);
+  const Chunk& last = direction.queue.back();
+  if (captured.size() < impairment.capture_bytes)
+    captured.append(last.bytes, 0,
+                    std::min(last.bytes.size(), impairment.capture_bytes - captured.size()));
 }
 
 void TcpRelay::State::Write(Direction& direction, Connection& connection) {
@@ -340,8 +349,10 @@ void TcpRelay::State::Run() {
       const short events = items[i + 2].revents;
       if (events == 0 || slots[i].connection->failed) continue;
       if (slots[i].write) {
-        if (events & (POLLERR | POLLHUP)) slots[i].connection->failed = true;
-        else Write(*slots[i].direction, *slots[i].connection);
+        if (events & (POLLERR | POLLHUP))
+          slots[i].connection->failed = true;
+        else
+          Write(*slots[i].direction, *slots[i].connection);
       } else {
         Read(*slots[i].direction, *slots[i].connection, now_impairment);
       }

@@ -25,6 +25,7 @@ struct RelayImpairment {
   std::chrono::milliseconds jitter{0};  // ± around the delay; at most the delay
   std::uint64_t seed = 1;
   std::size_t max_queued_bytes = std::size_t{8} << 20;
+  std::size_t capture_bytes = 0;  // keep the first this many bytes relayed (both ways): Captured()
 };
 
 class TcpRelay {
@@ -39,18 +40,19 @@ class TcpRelay {
   int port() const;
   std::string endpoint() const;  // tcp://127.0.0.1:PORT
 
-  void Pause();   // hold every byte (new ones queue, up to the bound)
-  void Resume();  // forward again
+  void Pause();           // hold every byte (new ones queue, up to the bound)
+  void Resume();          // forward again
   void CutConnections();  // closes every relayed connection (new ones are accepted)
   void SetImpairment(std::chrono::milliseconds delay, std::chrono::milliseconds jitter);
 
   struct Counters {
     std::uint64_t connections = 0;
     std::uint64_t bytes_forwarded = 0;
-    std::size_t peak_queued_bytes = 0;  // in one direction of one connection
+    std::size_t peak_queued_bytes = 0;                     // in one direction of one connection
     std::chrono::milliseconds min_delay{0}, max_delay{0};  // of the chunks forwarded
   };
   Counters counters() const;
+  std::string Captured() const;  // what a packet capture on the link would hold (bounded)
 
  private:
   struct State;

@@ -15,6 +15,7 @@
 #include "io/log_reader.h"
 #include "security/link_security.h"
 #include "testing/paths.h"
+#include "testing/tcp_relay.h"
 #include "transport/distributed_backend.h"
 #include "transport/link.h"
 #include "transport/test_support.h"
@@ -246,6 +247,42 @@ TEST(Secure, AWorkerCannotForgeAnotherMembersReplies) {
   ASSERT_TRUE(forged);
   test::ExpectSameRun(Classical(), record);
   EXPECT_GE(RejectedFrames(), rejected_before + 1);
+}
+
+// How many of the processed scans' stamps (8-byte doubles, as every LaserScan on the wire carries
+// them) appear in what went over the link.
+int StampsSeen(const std::string& captured, const std::vector<geometry::SensorFrame>& frames) {
+  int seen = 0;
+  for (const geometry::SensorFrame& frame : frames) {
+    const std::string bytes(reinterpret_cast<const char*>(&frame.scan.stamp), sizeof(double));
+    seen += captured.find(bytes) != std::string::npos ? 1 : 0;
+  }
+  return seen;
+}
+
+TEST(Secure, ACaptureOfASecureRunHoldsNoScanValues) {
+  std::vector<geometry::SensorFrame> frames = Frames();
+  frames.resize(200);
+  for (bool curve : {false, true}) {
+    SecureWorkers secure(1);
+    std::vector<WorkerProcess> plaintext;
+    if (!curve) plaintext.push_back(test::SpawnWorker());
+    const std::string target = curve ? secure.workers[0].endpoint() : plaintext[0].endpoint();
+    dgmap::testing::TcpRelay relay("127.0.0.1", static_cast<int>(EndpointPort(target)),
+                                   {.capture_bytes = std::size_t{64} << 20});
+    StatelessOptions options = secure.Secure(StatelessOptions{});
+    options.endpoints = {relay.endpoint()};
+    if (!curve) options.security = {};
+    auto backend = MakeBackend(options);
+    test::Run(*backend, frames, Options());
+    const std::string captured = relay.Captured();
+    ASSERT_GT(captured.size(), 10000U);
+    const int seen = StampsSeen(captured, frames);
+    if (curve)
+      EXPECT_EQ(seen, 0) << "scan stamps in the clear over CURVE";
+    else
+      EXPECT_GE(seen, 3) << "the check would not see plaintext scans";
+  }
 }
 
 }  // namespace
