@@ -165,6 +165,8 @@ TEST(TcpRelay, CutConnectionsResetsThemAndNewOnesAreRelayed) {
   EchoServer echo;
   TcpRelay relay("127.0.0.1", echo.port());
   const int fd = Connect(relay.port());
+  send(fd, "ping", 4, 0);
+  ASSERT_EQ(ReadBytes(fd, 4, 2s), "ping");  // relayed: the relay holds the connection now
   relay.CutConnections();
   char byte = 0;
   pollfd item{fd, POLLIN, 0};
