@@ -4,7 +4,6 @@
 // report, which evaluates the run directory again, must find the run's own numbers.
 
 #include <gtest/gtest.h>
-#include <unistd.h>
 
 #include <cstdlib>
 #include <filesystem>
@@ -17,6 +16,7 @@
 #include "eval/trajectory_io.h"
 #include "report/run_data.h"
 #include "testing/paths.h"
+#include "testing/temporary_directory.h"
 
 namespace dgmap {
 namespace {
@@ -24,9 +24,8 @@ namespace {
 void Shell(const std::string& command) { ASSERT_EQ(std::system(command.c_str()), 0) << command; }
 
 TEST(OfficeAccuracyTest, SlamIsWithinTwoCentimetresAndTenTimesBetterThanOdometry) {
-  const std::filesystem::path work = std::filesystem::temp_directory_path() /
-                                     ("dgmap_office_accuracy_" + std::to_string(::getpid()));
-  std::filesystem::remove_all(work);
+  const testing::TemporaryDirectory scratch("dgmap_office_accuracy");
+  const std::filesystem::path& work = scratch.path();
   const std::string dgmap = (testing::BinaryDir() / "dgmap").string();
   const std::filesystem::path sim = work / "sim", run = work / "run";
   Shell(dgmap + " simulate --world office --seed 1 --out '" + sim.string() + "' >/dev/null");
@@ -49,8 +48,6 @@ TEST(OfficeAccuracyTest, SlamIsWithinTwoCentimetresAndTenTimesBetterThanOdometry
   const report::RunOutput output = report::LoadRun(run);
   ASSERT_TRUE(output.relation_errors.has_value());
   EXPECT_NEAR(output.relation_errors->translational_abs.mean, slam, 1e-6);
-
-  std::filesystem::remove_all(work);
 }
 
 }  // namespace

@@ -1,7 +1,6 @@
 // `dgmap run` as a user types it: options that only the command line has.
 
 #include <gtest/gtest.h>
-#include <unistd.h>
 
 #include <cmath>
 #include <cstdlib>
@@ -14,6 +13,7 @@
 #include <nlohmann/json.hpp>
 
 #include "testing/paths.h"
+#include "testing/temporary_directory.h"
 
 namespace dgmap {
 namespace {
@@ -23,15 +23,6 @@ std::string ReadFile(const std::filesystem::path& path) {
   std::ostringstream text;
   text << in.rdbuf();
   return text.str();
-}
-
-// A fresh scratch directory for one test.
-std::filesystem::path FreshDirectory(const std::string& name) {
-  const std::filesystem::path work =
-      std::filesystem::temp_directory_path() / (name + "_" + std::to_string(::getpid()));
-  std::filesystem::remove_all(work);
-  std::filesystem::create_directories(work);
-  return work;
 }
 
 // Runs `dgmap run LOG --out WORK/OUT --quiet EXTRA`, its stderr into WORK/OUT.err; the exit status.
@@ -60,7 +51,8 @@ double DeclaredFov(const std::filesystem::path& corrected) {
 }
 
 TEST(DgmapRunCommand, CarmenFovSpreadsTheFlaserBeamsOverTheGivenAngle) {
-  const std::filesystem::path work = FreshDirectory("dgmap_run_command");
+  const testing::TemporaryDirectory scratch("dgmap_run_command");  // removed pass or fail
+  const std::filesystem::path& work = scratch.path();
   // Three FLASER lines of five beams in a 2 m wide corridor, no PARAM lines.
   {
     std::ofstream log(work / "corridor.clf");
@@ -81,7 +73,6 @@ TEST(DgmapRunCommand, CarmenFovSpreadsTheFlaserBeamsOverTheGivenAngle) {
   EXPECT_NE(ReadFile(work / "bad.err").find("--carmen-fov"), std::string::npos)
       << ReadFile(work / "bad.err");
   EXPECT_FALSE(std::filesystem::exists(work / "bad"));
-  std::filesystem::remove_all(work);
 }
 
 // The odometry slot of the corrected log's FLASER lines: the odometry each scan was given.
@@ -103,7 +94,8 @@ std::vector<double> FlaserOdometryX(const std::filesystem::path& corrected) {
 }
 
 TEST(DgmapRunCommand, OdomAtScanPreviousTakesTheOdometryLineBeforeEachScan) {
-  const std::filesystem::path work = FreshDirectory("dgmap_odom_at_scan");
+  const testing::TemporaryDirectory scratch("dgmap_odom_at_scan");  // removed pass or fail
+  const std::filesystem::path& work = scratch.path();
   {
     // ODOM at x = 0, 0.1, 0.2, … every 0.1 s; a scan 0.05 s after each even one.
     std::ofstream log(work / "burst.clf");
@@ -133,7 +125,6 @@ TEST(DgmapRunCommand, OdomAtScanPreviousTakesTheOdometryLineBeforeEachScan) {
   EXPECT_NE(run("--odom-at-scan nearest", "bad"), 0);
   EXPECT_NE(ReadFile(work / "bad.err").find("--odom-at-scan"), std::string::npos)
       << ReadFile(work / "bad.err");
-  std::filesystem::remove_all(work);
 }
 
 // Corrupt data in a log that is otherwise fine: one odometry sample a thousand kilometres off and
@@ -141,7 +132,8 @@ TEST(DgmapRunCommand, OdomAtScanPreviousTakesTheOdometryLineBeforeEachScan) {
 // of memory), names what it set aside on stderr and in stats.json, and keeps the trajectory where
 // the good data puts it.
 TEST(DgmapRunCommand, CorruptOdometryAndRangesAreReportedAndSetAside) {
-  const std::filesystem::path work = FreshDirectory("dgmap_corrupt");
+  const testing::TemporaryDirectory scratch("dgmap_corrupt");  // removed pass or fail
+  const std::filesystem::path& work = scratch.path();
   {
     std::ofstream log(work / "corrupt.clf");
     log << "PARAM robot_front_laser_max 1e9 0 host 0\n";
@@ -180,7 +172,6 @@ TEST(DgmapRunCommand, CorruptOdometryAndRangesAreReportedAndSetAside) {
     ++poses;
   }
   EXPECT_EQ(poses, 8);
-  std::filesystem::remove_all(work);
 }
 
 }  // namespace

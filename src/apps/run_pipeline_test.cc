@@ -11,6 +11,7 @@
 
 #include "config/parameters.h"
 #include "testing/paths.h"
+#include "testing/temporary_directory.h"
 
 namespace dgmap::apps {
 namespace {
@@ -22,10 +23,10 @@ std::string ReadFile(const std::filesystem::path& path) {
 
 nlohmann::json ReadStats(const std::filesystem::path& out) { return nlohmann::json::parse(ReadFile(out / "stats.json")); }
 
+// A path for one output directory, in this test process's own temporary directory.
 std::filesystem::path Scratch(const std::string& name) {
-  const auto path = std::filesystem::temp_directory_path() / ("dgmap_run_test_" + name);
-  std::filesystem::remove_all(path);
-  return path;
+  static const testing::TemporaryDirectory directory("dgmap_run_test");
+  return directory / name;
 }
 
 RunRequest Request(const std::string& dataset, const std::string& log_file, const std::string& out) {

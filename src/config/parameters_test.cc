@@ -6,12 +6,14 @@
 #include <fstream>
 
 #include "testing/paths.h"
+#include "testing/temporary_directory.h"
 
 namespace dgmap::config {
 namespace {
 
 std::filesystem::path WriteTemp(const std::string& name, const std::string& text) {
-  const auto path = std::filesystem::temp_directory_path() / name;
+  static const testing::TemporaryDirectory directory("dgmap_parameters_test");
+  const auto path = directory / name;
   std::ofstream(path) << text;
   return path;
 }

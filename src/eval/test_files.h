@@ -2,25 +2,23 @@
 // Test helpers of the eval layer: a scratch directory per test and small file writers.
 
 #include <gtest/gtest.h>
-#include <unistd.h>
 
 #include <filesystem>
 #include <fstream>
 #include <string>
 
+#include "testing/temporary_directory.h"
+
 namespace dgmap::eval::testing {
 
-// A fresh directory for one test, removed when the test ends; named after the test so that tests
-// running in parallel (ctest -j) never share files.
+// A fresh directory for one test (mkdtemp: no other test or suite shares it), removed when the
+// test ends; named after the test.
 class ScratchDirectory {
  public:
   ScratchDirectory() {
     const auto* test = ::testing::UnitTest::GetInstance()->current_test_info();
-    path_ = std::filesystem::temp_directory_path() /
-            ("dgmap_eval_" + std::string(test->test_suite_name()) + "_" + test->name() + "_" +
-             std::to_string(::getpid()));
-    std::filesystem::remove_all(path_);
-    std::filesystem::create_directories(path_);
+    path_ = ::dgmap::testing::MakeTemporaryDirectory(
+        "dgmap_eval_" + std::string(test->test_suite_name()) + "_" + test->name());
   }
   ~ScratchDirectory() {
     std::error_code ignored;

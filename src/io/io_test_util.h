@@ -1,10 +1,8 @@
 #pragma once
 // Helpers shared by the io tests: a scratch directory, file writing, the dataset location.
 
-#include <unistd.h>
 #include <zlib.h>
 
-#include <atomic>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -13,18 +11,15 @@
 #include <string>
 #include <string_view>
 
+#include "testing/temporary_directory.h"
+
 namespace dgmap::io::testing {
 
-// A fresh directory under the system temp directory, removed with everything in it at the end.
+// A fresh directory under the system temp directory (mkdtemp: no other test or suite shares it),
+// removed with everything in it at the end.
 class ScratchDirectory {
  public:
-  ScratchDirectory() {
-    static std::atomic<int> counter{0};
-    path_ = std::filesystem::temp_directory_path() /
-            ("dgmap_io_test_" + std::to_string(getpid()) + "_" + std::to_string(counter++));
-    std::filesystem::remove_all(path_);
-    std::filesystem::create_directories(path_);
-  }
+  ScratchDirectory() : path_(::dgmap::testing::MakeTemporaryDirectory("dgmap_io_test")) {}
   ~ScratchDirectory() {
     std::error_code ignored;
     std::filesystem::remove_all(path_, ignored);

@@ -8,13 +8,12 @@
 #include <numbers>
 #include <sstream>
 
-#include <unistd.h>
-
 #include "config/parameters.h"
 #include "eval/trajectory_io.h"
 #include "filter/slam_session.h"
 #include "io/map_writer.h"
 #include "testing/synthetic_room.h"
+#include "testing/temporary_directory.h"
 
 namespace dgmap::rosnode {
 namespace {
@@ -65,10 +64,7 @@ std::string ReadFile(const std::filesystem::path& path) {
 class TemporaryDirectory {
  public:
   TemporaryDirectory()
-      : path_(std::filesystem::temp_directory_path() /
-              ("dgmap_ros_bridge_test_" + std::to_string(::getpid()))) {
-    std::filesystem::create_directories(path_);
-  }
+      : path_(::dgmap::testing::MakeTemporaryDirectory("dgmap_ros_bridge_test")) {}
   ~TemporaryDirectory() { std::filesystem::remove_all(path_); }
   const std::filesystem::path& path() const { return path_; }
 

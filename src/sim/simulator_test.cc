@@ -1,7 +1,6 @@
 #include "sim/simulator.h"
 
 #include <gtest/gtest.h>
-#include <unistd.h>
 
 #include <chrono>
 #include <cmath>
@@ -22,6 +21,7 @@
 #include "sim/laser.h"
 #include "sim/odometry.h"
 #include "sim/output.h"
+#include "testing/temporary_directory.h"
 
 namespace dgmap::sim {
 namespace {
@@ -42,11 +42,7 @@ const SimulationResult& OfficeRun() {
 class ScratchDirectory {
  public:
   explicit ScratchDirectory(const std::string& name)
-      : path_(std::filesystem::temp_directory_path() /
-              ("dgmap_sim_test_" + std::to_string(::getpid()) + "_" + name)) {
-    std::filesystem::remove_all(path_);
-    std::filesystem::create_directories(path_);
-  }
+      : path_(::dgmap::testing::MakeTemporaryDirectory("dgmap_sim_test_" + name)) {}
   ~ScratchDirectory() { std::filesystem::remove_all(path_); }
   const std::filesystem::path& path() const { return path_; }
 

@@ -1,7 +1,6 @@
 #include "sim/world_files.h"
 
 #include <gtest/gtest.h>
-#include <unistd.h>
 
 #include <cmath>
 #include <cstdint>
@@ -13,6 +12,7 @@
 
 #include "io/log.h"
 #include "io/map_writer.h"
+#include "testing/temporary_directory.h"
 
 namespace dgmap::sim {
 namespace {
@@ -21,13 +21,10 @@ constexpr double kPi = std::numbers::pi;
 
 geometry::Point2 Direction(double angle) { return {std::cos(angle), std::sin(angle)}; }
 
-class WorldFilesTest : public testing::Test {
+class WorldFilesTest : public ::testing::Test {
  protected:
   WorldFilesTest()
-      : directory_(std::filesystem::temp_directory_path() /
-                   ("dgmap_world_files_test_" + std::to_string(::getpid()))) {
-    std::filesystem::create_directories(directory_);
-  }
+      : directory_(::dgmap::testing::MakeTemporaryDirectory("dgmap_world_files_test")) {}
   ~WorldFilesTest() override { std::filesystem::remove_all(directory_); }
 
   std::filesystem::path Write(const std::string& name, const std::string& contents) {

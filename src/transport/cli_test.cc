@@ -13,6 +13,7 @@
 #include <nlohmann/json.hpp>
 
 #include "testing/paths.h"
+#include "testing/temporary_directory.h"
 #include "transport/test_support.h"
 
 namespace dgmap::transport {
@@ -25,10 +26,14 @@ std::string Slurp(const std::filesystem::path& path) {
   return buffer.str();
 }
 
+// The output directories of this test process, removed when it ends.
+const dgmap::testing::TemporaryDirectory& Scratch() {
+  static const dgmap::testing::TemporaryDirectory directory("dgmap_cli_test");
+  return directory;
+}
+
 std::filesystem::path RunDgmap(const std::string& name, const std::string& mode_arguments) {
-  const std::filesystem::path out = std::filesystem::temp_directory_path() /
-                                    ("dgmap_cli_test_" + std::to_string(getpid())) / name;
-  std::filesystem::remove_all(out);
+  const std::filesystem::path out = Scratch() / name;
   const std::string command =
       test::DgmapProgram().string() + " run " +
       (dgmap::testing::DatasetsDir() / "intel" / "intel.orig.bag").string() + " --out " +
@@ -86,8 +91,7 @@ TEST(DgmapRun, BadDistributedSettingsAreErrorsAndLeaveNoWorkers) {
   // Workers the run started and did not stop would become our children when it ends.
   ASSERT_EQ(prctl(PR_SET_CHILD_SUBREAPER, 1), 0);
   // More particles handed out than there are: an error after the workers were started.
-  const std::filesystem::path out =
-      std::filesystem::temp_directory_path() / ("dgmap_cli_bad_" + std::to_string(getpid()));
+  const std::filesystem::path out = Scratch() / "bad";
   const std::string command =
       test::DgmapProgram().string() + " run " +
       (dgmap::testing::DatasetsDir() / "intel" / "intel.orig.bag").string() + " --out " +
