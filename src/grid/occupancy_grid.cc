@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cassert>
+#include <cstring>
 #include <limits>
 
 #include "grid/patch_pool.h"
@@ -61,7 +62,6 @@ bool OccupancyGrid::EnsurePatchInTable(int px, int py) {
     origin_y_ = py - 4;
     width_ = height_ = 8;
     patches_.assign(static_cast<std::size_t>(width_) * height_, nullptr);
-    addresses_.assign(patches_.size(), 0);
     return true;
   }
   // Grow by at least a quarter of the current size on the side that is left, so that a robot
@@ -81,19 +81,16 @@ bool OccupancyGrid::EnsurePatchInTable(int px, int py) {
     if (!margin) return false;
   }
   std::vector<std::shared_ptr<Patch>> grown(static_cast<std::size_t>(new_width) * new_height);
-  std::vector<std::uintptr_t> grown_addresses(grown.size(), 0);
   for (int row = 0; row < height_; ++row) {
     for (int column = 0; column < width_; ++column) {
       auto& patch = patches_[row * width_ + column];
       if (!patch) continue;
       const int x = origin_x_ + column - new_origin_x;
       const int y = origin_y_ + row - new_origin_y;
-      grown_addresses[y * new_width + x] = addresses_[row * width_ + column];
       grown[y * new_width + x] = std::move(patch);
     }
   }
   patches_ = std::move(grown);
-  addresses_ = std::move(grown_addresses);
   origin_x_ = new_origin_x;
   origin_y_ = new_origin_y;
   width_ = new_width;
@@ -111,9 +108,9 @@ Cell& OccupancyGrid::Mutable(CellIndex c) {
   const std::size_t index = static_cast<std::size_t>(py - origin_y_) * width_ + (px - origin_x_);
   auto& patch = patches_[index];
   if (!patch) {
-    SetPatch(index, NewPatch());
+    patch = NewPatch();
   } else if (patch.use_count() > 1) {
-    SetPatch(index, NewPatch(*patch));  // copy-on-write: the shared original stays untouched
+    patch = NewPatch(*patch);  // copy-on-write: the shared original stays untouched
   } else {
     // Sole owner: pairs with the release in the other owner's reference drop, so its last reads of
     // this patch happen before our writes.
@@ -146,13 +143,25 @@ void OccupancyGrid::AdoptPatch(int px, int py, std::shared_ptr<const Patch> patc
     return;
   }
   // The adopted patch is shared from now on, so it is never written in place (see Mutable).
-  SetPatch(static_cast<std::size_t>(py - origin_y_) * width_ + (px - origin_x_),
-           std::const_pointer_cast<Patch>(std::move(patch)));
+  patches_[static_cast<std::size_t>(py - origin_y_) * width_ + (px - origin_x_)] =
+      std::const_pointer_cast<Patch>(std::move(patch));
 }
 
-void OccupancyGrid::SetPatch(std::size_t index, std::shared_ptr<Patch> patch) {
-  addresses_[index] = reinterpret_cast<std::uintptr_t>(patch.get());
-  patches_[index] = std::move(patch);
+bool OccupancyGrid::PatchTableReadable() {
+  static const bool readable = [] {
+    // A handle's bytes, read as the kernel reads them: its first word must be its address, for an
+    // empty handle and for one made as NewPatch() makes them.
+    const auto first_word = [](const std::shared_ptr<Patch>& handle) {
+      std::uint64_t word = 0;
+      std::memcpy(&word, static_cast<const void*>(&handle), sizeof(word));
+      return word;
+    };
+    const std::shared_ptr<Patch> empty;
+    const std::shared_ptr<Patch> patch = NewPatch();
+    return first_word(empty) == 0 &&
+           first_word(patch) == reinterpret_cast<std::uintptr_t>(patch.get());
+  }();
+  return readable;
 }
 
 void OccupancyGrid::KnownBounds(CellIndex& min, CellIndex& max) const {

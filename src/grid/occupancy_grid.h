@@ -106,11 +106,20 @@ class OccupancyGrid {
     const unsigned column = static_cast<unsigned>(px - origin_x_);
     const unsigned row = static_cast<unsigned>(py - origin_y_);
     if (column >= static_cast<unsigned>(width_) || row >= static_cast<unsigned>(height_)) return nullptr;
-    return reinterpret_cast<const Patch*>(addresses_[row * width_ + column]);
+    return patches_[row * width_ + column].get();
   }
-  // The patch table as addresses (0: no patch), row by row: entry (py - origin_y()) · width() +
-  // (px - origin_x()). The matcher's vector kernel gathers patch addresses from it.
-  const std::uintptr_t* patch_addresses() const { return addresses_.data(); }
+  // The patch table as 64-bit words, for the matcher's vector kernel to gather patch addresses
+  // from: the patch of table entry (py - origin_y()) · width() + (px - origin_x()) is at the
+  // address in word kPatchTableStride · entry (0: no patch). The entries are the patches' shared
+  // handles, and this reads the address each keeps in its first word, as std::shared_ptr does in
+  // libstdc++ (and libc++ and MSVC's library): no second table per particle map. Where that does
+  // not hold, PatchTableReadable() is false and the matcher searches without the vector kernel.
+  const std::uint64_t* patch_table_words() const {
+    return reinterpret_cast<const std::uint64_t*>(patches_.data());
+  }
+  static constexpr std::size_t kPatchTableStride = sizeof(std::shared_ptr<Patch>) / 8;
+  static_assert(sizeof(std::shared_ptr<Patch>) % 8 == 0);
+  static bool PatchTableReadable();
 
   // A writable cell: grows the grid and clones a shared patch as needed. Beyond the table limit
   // (kMaxTablePatches) it is a scratch cell that nothing reads, and dropped_writes() counts it.
@@ -144,9 +153,6 @@ class OccupancyGrid {
  private:
   // Grows the table to hold patch (px, py); false when that would pass kMaxTablePatches.
   bool EnsurePatchInTable(int px, int py);
-  // Sets table entry `index` and its address.
-  void SetPatch(std::size_t index, std::shared_ptr<Patch> patch);
-
   double resolution_;
   double inverse_resolution_;
   int origin_x_ = 0;
@@ -155,8 +161,6 @@ class OccupancyGrid {
   int height_ = 0;
   // Patches are held as non-const; a patch whose use_count() > 1 is treated as immutable.
   std::vector<std::shared_ptr<Patch>> patches_;
-  // patches_[i].get() as an integer: what lookups read (8 bytes per entry instead of 16).
-  std::vector<std::uintptr_t> addresses_;
   std::uint64_t dropped_writes_ = 0;
   Cell scratch_;  // the target of dropped writes
 };

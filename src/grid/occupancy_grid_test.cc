@@ -152,14 +152,17 @@ TEST(PatchPool, PatchesFreedOnAnotherThreadServeThisOne) {
   EXPECT_EQ(reused->at(0, 0).visits, 0);
 }
 
-// The address table the matcher gathers from follows every change of the patch table: new
-// patches, growth on every side, copy-on-write clones and adopted patches.
-TEST(OccupancyGrid, PatchAddressesFollowThePatchTable) {
+// The table words the matcher gathers patch addresses from hold them through every change of the
+// patch table: new patches, growth on every side, copy-on-write clones and adopted patches. (On
+// this toolchain the words are readable, so the matcher's vector kernel is the one tested.)
+TEST(OccupancyGrid, PatchTableWordsHoldThePatchAddresses) {
+  ASSERT_TRUE(OccupancyGrid::PatchTableReadable());
   OccupancyGrid grid(SmallGrid());
   const auto check = [](const OccupancyGrid& g) {
     for (int row = 0; row < g.height(); ++row) {
       for (int column = 0; column < g.width(); ++column) {
-        const auto address = g.patch_addresses()[row * g.width() + column];
+        const std::size_t entry = static_cast<std::size_t>(row) * g.width() + column;
+        const auto address = g.patch_table_words()[entry * OccupancyGrid::kPatchTableStride];
         const auto shared = g.SharedPatch(g.origin_x() + column, g.origin_y() + row);
         ASSERT_EQ(address, reinterpret_cast<std::uintptr_t>(shared.get())) << row << ", " << column;
       }

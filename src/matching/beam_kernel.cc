@@ -89,11 +89,12 @@ HWY_INLINE hn::Vec<hn::RebindToSigned<D>> CellOffsets(D d, const grid::Occupancy
   const auto row = hn::Floor(hn::Mul(table_y, hn::Set(d, 1.0 / kSize)));
   const auto local_x = hn::Sub(table_x, hn::Mul(column, size));
   const auto local_y = hn::Sub(table_y, hn::Mul(row, size));
-  const auto entry =
-      hn::IfThenElseZero(inside, hn::Add(hn::Mul(row, hn::Set(d, map.width())), column));
+  // The word of the table entry (row · width + column) that holds its patch's address.
+  constexpr double kStride = grid::OccupancyGrid::kPatchTableStride;
+  const auto word = hn::IfThenElseZero(
+      inside, hn::Mul(hn::Add(hn::Mul(row, hn::Set(d, map.width())), column), hn::Set(d, kStride)));
   const auto address =
-      hn::GatherIndex(du, reinterpret_cast<const std::uint64_t*>(map.patch_addresses()),
-                      hn::BitCast(di, ToInteger(d, entry)));
+      hn::GatherIndex(du, map.patch_table_words(), hn::BitCast(di, ToInteger(d, word)));
   const auto read = hn::And(hn::RebindMask(du, inside), hn::Ne(address, hn::Zero(du)));
   const auto cell_bytes =
       hn::Mul(hn::Add(hn::Mul(local_y, size), local_x), hn::Set(d, sizeof(grid::Cell)));

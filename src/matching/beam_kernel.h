@@ -72,7 +72,8 @@ inline constexpr double kWindowLeavesPatch = std::numeric_limits<double>::lowest
 
 // For every beam i of the batch, squared_distance[i] is the squared distance in cell units to the
 // nearest occupied cell's mean hit point in the window, −1 when no cell in the window is occupied,
-// or kWindowLeavesPatch. kernel ≤ kMaxVectorKernel.
+// or kWindowLeavesPatch. kernel ≤ kMaxVectorKernel, and grid::OccupancyGrid::PatchTableReadable()
+// (the kernels gather patch addresses from the grid's table).
 void NearestSquaredBatch(const grid::OccupancyGrid& map, int kernel, const EndpointBatch& batch,
                          double* squared_distance);
 

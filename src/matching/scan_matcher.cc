@@ -135,7 +135,8 @@ class BeamEvaluator {
   BeamEvaluator(const OccupancyGrid& map, const PreparedScan& scan, const MatcherOptions& options)
       : map_(map), scan_(scan), options_(options),
         vector_(!options.freeCellCheck && options.kernelSize >= 0 &&
-                options.kernelSize <= detail::kMaxVectorKernel) {
+                options.kernelSize <= detail::kMaxVectorKernel &&
+                OccupancyGrid::PatchTableReadable()) {
     if (!vector_) return;
     for (const PreparedScan::Beam& beam : scan.beams)
       if (beam.matched) matched_.push_back(&beam);
