@@ -13,6 +13,7 @@
 
 #include "security/curve_keys.h"
 #include "testing/paths.h"
+#include "testing/temporary_directory.h"
 
 namespace dgmap {
 namespace {
@@ -36,16 +37,9 @@ Result Dgmap(const std::string& arguments) {
 
 Result Keygen(const std::string& name) { return Dgmap("keygen '" + name + "'"); }
 
-std::filesystem::path ScratchDirectory(const std::string& name) {
-  const std::filesystem::path directory =
-      std::filesystem::temp_directory_path() / (name + "_" + std::to_string(getpid()));
-  std::filesystem::remove_all(directory);
-  std::filesystem::create_directories(directory);
-  return directory;
-}
-
 TEST(KeygenCommand, WritesAPairAndNeverOverwritesIt) {
-  const std::filesystem::path directory = ScratchDirectory("dgmap_keygen_test");
+  const testing::TemporaryDirectory scratch("dgmap_keygen_test");  // removed pass or fail
+  const std::filesystem::path& directory = scratch.path();
   const std::string name = (directory / "robot2").string();
 
   const Result first = Keygen(name);
@@ -63,7 +57,6 @@ TEST(KeygenCommand, WritesAPairAndNeverOverwritesIt) {
                                ".pub: already exists; not overwriting it (remove it first, or "
                                "pick another name)\n");
   EXPECT_EQ(security::ReadSecretKeyFile(name + ".key").secret_z85(), pair.secret_z85());
-  std::filesystem::remove_all(directory);
 }
 
 // A worker that runs for half a second (then SIGTERM): what it says at start.
@@ -81,7 +74,8 @@ TEST(SecureStart, AWorkerWithoutKeysOrInsecureRefusesAndSaysHowToMakeKeys) {
 }
 
 TEST(SecureStart, AMainRobotWithWorkersButNoKeysRefusesAndSaysHowToMakeKeys) {
-  const std::filesystem::path out = ScratchDirectory("dgmap_secure_start");
+  const testing::TemporaryDirectory scratch("dgmap_secure_start");  // removed pass or fail
+  const std::filesystem::path& out = scratch.path();
   const std::string log = (testing::DatasetsDir() / "intel" / "intel.derived.clf.gz").string();
   for (const std::string mode : {"stateless", "stateful"}) {
     const Result result = Dgmap("run " + log + " --out " + out.string() + " --quiet --mode " +
@@ -91,7 +85,6 @@ TEST(SecureStart, AMainRobotWithWorkersButNoKeysRefusesAndSaysHowToMakeKeys) {
     EXPECT_NE(result.output.find("--workers tcp://robot2:5600@robot2.pub"), std::string::npos)
         << result.output;
   }
-  std::filesystem::remove_all(out);
 }
 
 TEST(SecureStart, InsecureSaysSoAtStartAndKeysDoNot) {
@@ -100,7 +93,8 @@ TEST(SecureStart, InsecureSaysSoAtStartAndKeysDoNot) {
   EXPECT_NE(insecure.output.find("--insecure: links are plaintext"), std::string::npos)
       << insecure.output;
 
-  const std::filesystem::path directory = ScratchDirectory("dgmap_secure_worker");
+  const testing::TemporaryDirectory scratch("dgmap_secure_worker");  // removed pass or fail
+  const std::filesystem::path& directory = scratch.path();
   ASSERT_EQ(Keygen((directory / "worker").string()).status, 0);
   std::filesystem::create_directories(directory / "allow");
   ASSERT_EQ(Keygen((directory / "allow" / "main").string()).status, 0);
@@ -114,7 +108,6 @@ TEST(SecureStart, InsecureSaysSoAtStartAndKeysDoNot) {
                             (directory / "worker.key").string());
   EXPECT_EQ(both.status, 1);
   EXPECT_NE(both.output.find("contradicts"), std::string::npos) << both.output;
-  std::filesystem::remove_all(directory);
 }
 
 }  // namespace

@@ -17,21 +17,9 @@ namespace dgmap::io::testing {
 
 // A fresh directory under the system temp directory (mkdtemp: no other test or suite shares it),
 // removed with everything in it at the end.
-class ScratchDirectory {
+class ScratchDirectory : public ::dgmap::testing::TemporaryDirectory {
  public:
-  ScratchDirectory() : path_(::dgmap::testing::MakeTemporaryDirectory("dgmap_io_test")) {}
-  ~ScratchDirectory() {
-    std::error_code ignored;
-    std::filesystem::remove_all(path_, ignored);
-  }
-  ScratchDirectory(const ScratchDirectory&) = delete;
-  ScratchDirectory& operator=(const ScratchDirectory&) = delete;
-
-  const std::filesystem::path& path() const { return path_; }
-  std::filesystem::path operator/(std::string_view name) const { return path_ / name; }
-
- private:
-  std::filesystem::path path_;
+  ScratchDirectory() : TemporaryDirectory("dgmap_io_test") {}
 };
 
 inline void WriteFile(const std::filesystem::path& path, std::string_view bytes) {

@@ -7,33 +7,19 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
-#include <atomic>
 #include <fstream>
 #include <string>
 
 #include <zmq.h>
 
+#include "testing/temporary_directory.h"
+
 namespace dgmap::security {
 namespace {
 
-class ScratchDirectory {
+class ScratchDirectory : public ::dgmap::testing::TemporaryDirectory {
  public:
-  ScratchDirectory() {
-    static std::atomic<int> counter{0};
-    path_ = std::filesystem::temp_directory_path() /
-            ("dgmap_keys_test_" + std::to_string(getpid()) + "_" + std::to_string(counter++));
-    std::filesystem::remove_all(path_);
-    std::filesystem::create_directories(path_);
-  }
-  ~ScratchDirectory() {
-    std::error_code ignored;
-    std::filesystem::remove_all(path_, ignored);
-  }
-  std::filesystem::path operator/(std::string_view name) const { return path_ / name; }
-  const std::filesystem::path& path() const { return path_; }
-
- private:
-  std::filesystem::path path_;
+  ScratchDirectory() : TemporaryDirectory("dgmap_keys_test") {}
 };
 
 void WriteText(const std::filesystem::path& path, const std::string& text, mode_t mode = 0644) {

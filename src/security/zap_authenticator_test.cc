@@ -24,6 +24,8 @@
 
 #include <zmq_addon.hpp>
 
+#include "testing/temporary_directory.h"
+
 namespace dgmap::security {
 namespace {
 
@@ -248,8 +250,7 @@ TEST_F(ZapTest, MalformedOrNonCurveRequestsAreRefused) {
 class PortCapture {
  public:
   explicit PortCapture(int port)
-      : file_("/tmp/dgmap_capture_" + std::to_string(getpid()) + "_" + std::to_string(port)),
-        said_(file_ + ".log") {
+      : file_((directory_ / "capture").string()), said_(file_ + ".log") {
     pid_ = fork();
     if (pid_ == 0) {
       // tcpdump's messages go to a file: a pipe closed early would end it with SIGPIPE.
@@ -292,6 +293,7 @@ class PortCapture {
   }
   std::string Said() const { return ReadAll(said_); }
 
+  ::dgmap::testing::TemporaryDirectory directory_{"dgmap_capture"};  // first: file_ is made from it
   std::string file_;
   std::string said_;
   pid_t pid_ = -1;
