@@ -5,7 +5,6 @@
 // laser-odometry front end holds.
 
 #include <gtest/gtest.h>
-#include <unistd.h>
 
 #include <cstdio>
 #include <cstdlib>
@@ -16,6 +15,7 @@
 #include <nlohmann/json.hpp>
 
 #include "testing/paths.h"
+#include "testing/temporary_directory.h"
 
 namespace dgmap {
 namespace {
@@ -28,8 +28,7 @@ std::string Dgmap() { return (testing::BinaryDir() / "dgmap").string(); }
 class CorridorAccuracyTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    work_ = std::filesystem::temp_directory_path() / ("dgmap_corridor_accuracy_" + std::to_string(::getpid()));
-    std::filesystem::remove_all(work_);
+    work_ = testing::MakeTemporaryDirectory("dgmap_corridor_accuracy");
     Shell(Dgmap() + " simulate --world corridor --seed 1 --out '" + (work_ / "sim").string() + "' >/dev/null");
   }
   static void TearDownTestSuite() { std::filesystem::remove_all(work_); }
