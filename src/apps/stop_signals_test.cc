@@ -16,6 +16,7 @@
 
 #include "testing/paths.h"
 #include "testing/processes.h"
+#include "testing/temporary_directory.h"
 
 namespace dgmap::apps {
 namespace {
@@ -116,9 +117,8 @@ std::string WaitForEndpoint(const testing::ChildProcess& worker) {
 }
 
 TEST(StopSignals, ABusyWorkerAndItsMainRobotEachEndWithinOneSecondOfSigterm) {
-  const std::filesystem::path scratch =
-      std::filesystem::temp_directory_path() / ("dgmap_stop_" + std::to_string(getpid()));
-  std::filesystem::create_directories(scratch);
+  const testing::TemporaryDirectory directory("dgmap_stop");  // removed pass or fail
+  const std::filesystem::path& scratch = directory.path();
   const std::string dgmap = (testing::BinaryDir() / "dgmap").string();
   for (const std::string mode : {"stateless", "stateful"}) {
     testing::ChildProcess worker = testing::ChildProcess::Start(
@@ -153,7 +153,6 @@ TEST(StopSignals, ABusyWorkerAndItsMainRobotEachEndWithinOneSecondOfSigterm) {
     std::printf("%s: worker ended %lld ms after SIGTERM, main robot %lld ms\n", mode.c_str(),
                 static_cast<long long>(worker_ms.count()), static_cast<long long>(main_ms.count()));
   }
-  std::filesystem::remove_all(scratch);
 }
 
 }  // namespace

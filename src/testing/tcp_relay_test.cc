@@ -18,6 +18,7 @@
 #include <thread>
 
 #include "testing/processes.h"
+#include "testing/temporary_directory.h"
 
 namespace dgmap::testing {
 namespace {
@@ -181,8 +182,8 @@ TEST(TcpRelay, CutConnectionsResetsThemAndNewOnesAreRelayed) {
 }
 
 TEST(ProcessFaults, SuspendedStopsAndContinuesAndSigkillEndsAChild) {
-  const std::filesystem::path output =
-      std::filesystem::temp_directory_path() / ("dgmap_faults_" + std::to_string(getpid()));
+  const TemporaryDirectory directory("dgmap_faults");  // removed pass or fail
+  const std::filesystem::path output = directory.path() / "child.txt";
   ChildProcess child = ChildProcess::Start({"/bin/sleep", "30"}, output);
   auto state = [&] {
     std::ifstream stat("/proc/" + std::to_string(child.pid()) + "/stat");
@@ -203,7 +204,6 @@ TEST(ProcessFaults, SuspendedStopsAndContinuesAndSigkillEndsAChild) {
   const std::optional<int> status = child.WaitFor(1s);
   ASSERT_TRUE(status.has_value());
   EXPECT_TRUE(WIFSIGNALED(*status) && WTERMSIG(*status) == SIGKILL);
-  std::filesystem::remove(output);
 }
 
 }  // namespace

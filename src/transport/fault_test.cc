@@ -11,6 +11,7 @@
 #include "testing/paths.h"
 #include "testing/processes.h"
 #include "testing/tcp_relay.h"
+#include "testing/temporary_directory.h"
 #include "transport/distributed_backend.h"
 #include "transport/link.h"
 #include "transport/test_support.h"
@@ -118,8 +119,8 @@ std::optional<wire::Pong> PingWorker(zmq::context_t& context, const std::string&
 TEST(Faults, AMainRobotKilledLeavesNoSessionOnItsWorkerAfterTheIdleLimit) {
   std::vector<WorkerProcess> workers;
   workers.push_back(test::SpawnWorker({"--quiet", "--session-idle-s", "2"}));
-  const std::filesystem::path out =
-      std::filesystem::temp_directory_path() / ("dgmap_fault_main_" + std::to_string(getpid()));
+  const dgmap::testing::TemporaryDirectory scratch("dgmap_fault_main");  // removed pass or fail
+  const std::filesystem::path out = scratch.path() / "out";
   dgmap::testing::ChildProcess main = dgmap::testing::ChildProcess::Start(
       {test::DgmapProgram().string(), "run",
        (dgmap::testing::DatasetsDir() / "intel" / "intel.derived.clf.gz").string(), "--out",
@@ -149,8 +150,6 @@ TEST(Faults, AMainRobotKilledLeavesNoSessionOnItsWorkerAfterTheIdleLimit) {
   EXPECT_LT(seconds, 5.0);
   std::printf("session gone %.1f s after SIGKILL of the main robot; worker RSS %zu MB in session\n",
               seconds, resident_in_session >> 20);
-  std::filesystem::remove_all(out);
-  std::filesystem::remove(out.string() + ".log");
 }
 
 }  // namespace
