@@ -121,7 +121,12 @@ TEST(TcpRelay, DelaysEachWayByTheDelayPlusOrMinusTheJitterAndKeepsTheOrder) {
   EXPECT_EQ(received, sent);
   EXPECT_GE(first_back, 200ms);
   EXPECT_LT(first_back, 500ms);
-  const TcpRelay::Counters counters = relay.counters();
+  // The relay counts a chunk just after its send() returns, so the echo can be read first.
+  TcpRelay::Counters counters = relay.counters();
+  for (const auto end = Clock::now() + 2s;
+       counters.bytes_forwarded < 2 * sent.size() && Clock::now() < end;
+       counters = relay.counters())
+    std::this_thread::sleep_for(5ms);
   EXPECT_GE(counters.min_delay, 100ms);
   EXPECT_LE(counters.max_delay, 260ms);
   EXPECT_GT(counters.max_delay - counters.min_delay, 10ms) << "no jitter";
