@@ -8,7 +8,7 @@ file(GLOB DGMAP_COMMAND_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_
 # Starting `dgmap worker` processes (--spawn-workers, and the transport tests).
 add_library(dgmap_worker_process worker_process.cc)
 target_link_libraries(dgmap_worker_process PRIVATE dgmap_warnings)
-add_library(dgmap_run run_pipeline.cc backend_factory.cc progress.cc stop_signals.cc)
+add_library(dgmap_run run_pipeline.cc realtime_replay.cc backend_factory.cc progress.cc stop_signals.cc)
 target_compile_definitions(dgmap_run PRIVATE DGMAP_VERSION="${PROJECT_VERSION}")
 target_link_libraries(dgmap_run PUBLIC dgmap_app_libraries dgmap_worker_process spdlog::spdlog
   PRIVATE dgmap_warnings)
@@ -18,7 +18,7 @@ target_link_libraries(dgmap PRIVATE dgmap_run dgmap_app_libraries CLI11::CLI11 d
 # The libraries the commands use; each layer's CMakeLists adds itself with
 # target_link_libraries(dgmap_app_libraries INTERFACE <target>).
 set_target_properties(dgmap PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
-dgmap_test(run_test SOURCES run_pipeline_test.cc LIBS dgmap_run)
+dgmap_test(run_test SOURCES run_pipeline_test.cc realtime_replay_test.cc LIBS dgmap_run)
 dgmap_test(run_command_test SOURCES run_command_test.cc LIBS nlohmann_json::nlohmann_json)
 add_dependencies(run_command_test dgmap)
 

@@ -53,7 +53,8 @@ MainLinks SecureLinks(const config::Parameters& parameters, int spawn_workers) {
 // Starts the workers of --spawn-workers, with throwaway keys unless the links are plaintext, and
 // adds them to `links`. Each worker has read its keys when it reports its endpoint, so the keys'
 // directory is gone when this returns: no secret key stays on disk.
-std::vector<WorkerProcess> SpawnWorkers(int count, MainLinks& links) {
+std::vector<WorkerProcess> SpawnWorkers(int count, const std::filesystem::path& program,
+                                        MainLinks& links) {
   std::vector<WorkerProcess> spawned;
   if (count <= 0) return spawned;
   std::optional<security::ThrowawayKeys> keys;
@@ -72,7 +73,7 @@ std::vector<WorkerProcess> SpawnWorkers(int count, MainLinks& links) {
     } else {
       spawn.extra.push_back("--insecure");
     }
-    spawned.push_back(WorkerProcess::Spawn(WorkerProgram(), spawn));
+    spawned.push_back(WorkerProcess::Spawn(program, spawn));
     worker.endpoint = spawned.back().endpoint();
     links.workers.push_back(std::move(worker));
   }
@@ -82,7 +83,8 @@ std::vector<WorkerProcess> SpawnWorkers(int count, MainLinks& links) {
 
 }  // namespace
 
-BackendHandle MakeBackend(const config::Parameters& parameters, int spawn_workers) {
+BackendHandle MakeBackend(const config::Parameters& parameters, int spawn_workers,
+                          const std::filesystem::path& worker_program) {
   const config::DistributedOptions& distributed = parameters.distributed;
   const std::string mode(config::ModeName(distributed.mode));
   BackendHandle handle;
@@ -117,7 +119,8 @@ BackendHandle MakeBackend(const config::Parameters& parameters, int spawn_worker
   transport::LogToStandardError(spdlog::level::warn);
   transport::KeepFreedMemory();
   MainLinks links = SecureLinks(parameters, spawn_workers);
-  auto spawned = std::make_shared<std::vector<WorkerProcess>>(SpawnWorkers(spawn_workers, links));
+  auto spawned = std::make_shared<std::vector<WorkerProcess>>(
+      SpawnWorkers(spawn_workers, worker_program.empty() ? WorkerProgram() : worker_program, links));
   handle.resources = spawned;
   std::vector<std::string> endpoints;
   for (const security::WorkerAddress& worker : links.workers) endpoints.push_back(worker.endpoint);

@@ -2,6 +2,7 @@
 // Chooses the matching back end from the distributed parameters (mode, workers, local_workers,
 // split) and starts the worker processes of --spawn-workers.
 
+#include <filesystem>
 #include <functional>
 #include <memory>
 
@@ -22,7 +23,10 @@ struct BackendHandle {
 };
 
 // Throws config::ParameterError for a mode this build cannot run or inconsistent settings, and
-// std::runtime_error when a spawned worker does not start.
-BackendHandle MakeBackend(const config::Parameters& parameters, int spawn_workers);
+// std::runtime_error when a spawned worker does not start. The spawned workers run
+// `worker_program worker …`; empty: $DGMAP_WORKER_PROGRAM, else this program (the ROS node, which
+// is not `dgmap`, names it).
+BackendHandle MakeBackend(const config::Parameters& parameters, int spawn_workers,
+                          const std::filesystem::path& worker_program = {});
 
 }  // namespace dgmap::apps

@@ -40,6 +40,7 @@ struct RunArguments {
   std::optional<double> carmen_fov_degrees;
   std::string beam_layout;
   std::string odom_at_scan;
+  std::optional<double> realtime_rate;
   io::LogReadOptions read;
   bool quiet = false;
 };
@@ -90,6 +91,12 @@ void Setup(CLI::App& program) {
                   "odometry of a scan: interpolated (default) at its stamp, or the previous sample "
                   "(for logs whose stamps come in bursts; CARMEN: from the ODOM lines)")
       ->check(CLI::IsMember({"interpolated", "previous"}));
+  run->add_option("--realtime", arguments->realtime_rate,
+                  "replay the log at its stamps, RATE times faster (default 1), as a sensor would: "
+                  "scans arriving while the filter is busy wait in a queue of scan_queue_size, the "
+                  "oldest is dropped when it is full (the result then depends on timing)")
+      ->expected(0, 1)
+      ->default_str("1");
   run->add_flag("--quiet", arguments->quiet, "no progress output");
   run->callback([arguments] {
     RunRequest request;
@@ -108,6 +115,7 @@ void Setup(CLI::App& program) {
     request.relations = arguments->relations;
     request.max_scans = arguments->max_scans;
     request.spawn_workers = arguments->spawn_workers.value_or(0);
+    request.realtime_rate = arguments->realtime_rate;
     config::Parameters& p = request.parameters;
     if (!arguments->config.empty()) config::ApplyYamlFile(p, arguments->config);
     for (const std::string& setting : arguments->settings) {
@@ -139,6 +147,11 @@ void Setup(CLI::App& program) {
                    static_cast<unsigned long long>(summary.scans_processed), summary.slam_seconds,
                    summary.scans_processed ? 1000.0 * summary.slam_seconds / static_cast<double>(summary.scans_processed) : 0.0,
                    arguments->out.c_str());
+      if (request.realtime_rate)
+        std::fprintf(
+            stderr,
+            "dgmap run: real time at %g×: %llu scans dropped (the result depends on timing)\n",
+            *request.realtime_rate, static_cast<unsigned long long>(summary.scans_dropped));
     }
     if (summary.interrupted) throw std::runtime_error("interrupted: outputs hold the scans processed so far");
   });

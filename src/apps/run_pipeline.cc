@@ -2,12 +2,15 @@
 
 #include <sys/resource.h>
 
+#include <atomic>
 #include <chrono>
+#include <cmath>
 #include <fstream>
 
 #include <nlohmann/json.hpp>
 
 #include "apps/backend_factory.h"
+#include "apps/realtime_replay.h"
 #include "apps/stop_signals.h"
 #include "eval/metric.h"
 #include "eval/trajectory_io.h"
@@ -21,6 +24,11 @@
 
 namespace dgmap::apps {
 namespace {
+
+constexpr const char* kRealtimeNotice =
+    "real-time replay: which scans the filter had time for depends on how fast this machine "
+    "was during the run, so this result is not reproducible bit for bit (without drops it equals "
+    "the offline run's)";
 
 double PeakMemoryMegabytes() {
   rusage usage{};
@@ -45,6 +53,10 @@ void WriteJson(const std::filesystem::path& path, const nlohmann::json& json) {
 RunSummary RunSlam(const RunRequest& request) {
   using Clock = std::chrono::steady_clock;
   const auto start = Clock::now();
+  if (request.realtime_rate &&
+      !(*request.realtime_rate > 0.0 && std::isfinite(*request.realtime_rate)))
+    throw config::ParameterError("--realtime: the rate must be a positive number, got " +
+                                 std::to_string(*request.realtime_rate));
   io::ReadReport report;
   io::Log log = io::ReadLog(request.log, request.read, &report);
   if (request.max_scans && log.frames.size() > *request.max_scans) {
@@ -69,39 +81,79 @@ RunSummary RunSlam(const RunRequest& request) {
   double log_likelihood_sum = 0.0;  // over the matched scans' mean_log_likelihood
   std::uint64_t matched_scans = 0;
   double slam_seconds = 0.0;
+  // --realtime: per processed scan its arrival-to-done time; the dropped scans as stamp ranges.
+  std::vector<double> latency_ms;
+  nlohmann::json dropped_ranges = nlohmann::json::array();
+  std::uint64_t updates_delayed = 0;
+  bool update_waiting = false;  // a dropped scan was due for an update that has not happened yet
   Progress progress(request.progress, log.frames.size());
+  // One frame, offline or in real time; `scan_dropped`: only its odometry reaches the filter.
+  const auto step = [&](std::size_t i, bool scan_dropped) {
+    const geometry::SensorFrame& frame = log.frames[i];
+    const auto step_start = Clock::now();
+    const filter::StepOutcome outcome =
+        scan_dropped ? session.AddOdometry(frame.scan.stamp, frame.odometry) : session.Add(frame);
+    const double seconds = Seconds(Clock::now() - step_start);
+    slam_seconds += seconds;
+    if (outcome.odometry_jump > 0.0) {
+      odometry_jumps.push_back(
+          {{"scan", i}, {"stamp", frame.scan.stamp}, {"metres", outcome.odometry_jump}});
+      summary.warnings.push_back(
+          "scan " + std::to_string(i) + ": " +
+          filter::SlamSession::OdometryJumpWarning(outcome.odometry_jump, frame.scan.stamp));
+    }
+    implausible_ranges += outcome.implausible_ranges;
+    if (scan_dropped) {
+      if (!dropped_ranges.empty() && dropped_ranges.back()[2].get<std::size_t>() + 1 == i) {
+        dropped_ranges.back()[1] = frame.scan.stamp;
+        dropped_ranges.back()[2] = i;
+      } else {
+        dropped_ranges.push_back({frame.scan.stamp, frame.scan.stamp, i});
+      }
+      if (outcome.update_due && !update_waiting) ++updates_delayed;
+      update_waiting = update_waiting || outcome.update_due;
+    }
+    if (outcome.processed) {
+      update_waiting = false;
+      step_ms.push_back(1000.0 * seconds);
+      processed_stamps.push_back(frame.scan.stamp);
+      resamplings += outcome.resampled ? 1 : 0;
+      evaluations += static_cast<std::uint64_t>(outcome.score_evaluations);
+      if (session.filter().processed_scans() > 1) {  // the first scan is only registered
+        log_likelihood_sum += outcome.mean_log_likelihood;
+        ++matched_scans;
+      }
+    }
+    progress.Update(i + 1, session.filter().processed_scans());
+    return outcome.processed;
+  };
+  std::optional<RealtimeReport> realtime;
   {
     // Ctrl-C / SIGTERM: stop after this scan and write what was computed, within 1 s.
     const StopSignals stop_signals("dgmap run");
-    for (std::size_t i = 0; i < log.frames.size(); ++i) {
-      if (stop_signals.requested()) {
-        summary.interrupted = true;
-        break;
-      }
-      const auto step_start = Clock::now();
-      const filter::StepOutcome outcome = session.Add(log.frames[i]);
-      const double seconds = Seconds(Clock::now() - step_start);
-      slam_seconds += seconds;
-      if (outcome.odometry_jump > 0.0) {
-        odometry_jumps.push_back(
-            {{"scan", i}, {"stamp", log.frames[i].scan.stamp}, {"metres", outcome.odometry_jump}});
-        summary.warnings.push_back("scan " + std::to_string(i) + ": " +
-                                   filter::SlamSession::OdometryJumpWarning(
-                                       outcome.odometry_jump, log.frames[i].scan.stamp));
-      }
-      implausible_ranges += outcome.implausible_ranges;
-      if (outcome.processed) {
-        step_ms.push_back(1000.0 * seconds);
-        processed_stamps.push_back(log.frames[i].scan.stamp);
-        resamplings += outcome.resampled ? 1 : 0;
-        evaluations += static_cast<std::uint64_t>(outcome.score_evaluations);
-        if (session.filter().processed_scans() > 1) {  // the first scan is only registered
-          log_likelihood_sum += outcome.mean_log_likelihood;
-          ++matched_scans;
-        }
-      }
-      progress.Update(i + 1, session.filter().processed_scans());
+    const std::atomic<bool>& stop_requested = StopSignals::flag();
+    if (request.realtime_rate) {
+      std::vector<double> stamps;
+      stamps.reserve(log.frames.size());
+      for (const geometry::SensorFrame& frame : log.frames) stamps.push_back(frame.scan.stamp);
+      const RealtimeOptions options{
+          *request.realtime_rate,
+          static_cast<std::size_t>(request.parameters.node.scan_queue_size)};
+      realtime = ReplayInRealTime(
+          stamps, options,
+          [&](std::size_t i, bool scan_dropped, ReplayClock::time_point arrival) {
+            if (step(i, scan_dropped))
+              latency_ms.push_back(
+                  1000.0 * std::chrono::duration<double>(ReplayClock::now() - arrival).count());
+          },
+          stop_requested);
+      summary.scans_dropped = realtime->scans_dropped;
+    } else {
+      for (std::size_t i = 0; i < log.frames.size() && !stop_requested; ++i) step(i, false);
     }
+    const std::uint64_t accounted =
+        session.frames() + (realtime ? realtime->odometry_forgotten : 0);
+    summary.interrupted = stop_requested && accounted < log.frames.size();
     progress.Finish(session.frames(), session.filter().processed_scans());
   }
   summary.scans_processed = session.filter().processed_scans();
@@ -165,6 +217,24 @@ RunSummary RunSlam(const RunRequest& request) {
   stats["map_cells_dropped"] = map.dropped_writes();
   stats["implausible_ranges"] = implausible_ranges;
   stats["warnings"] = summary.warnings;
+  // A real-time run's result depends on how fast this machine was at the time.
+  stats["timing_dependent"] = realtime.has_value();
+  if (realtime) {
+    for (nlohmann::json& range : dropped_ranges) range.erase(2);  // the frame index was for joining
+    stats["realtime"] = {
+        {"notice", kRealtimeNotice},
+        {"rate", *request.realtime_rate},
+        {"queue_capacity", request.parameters.node.scan_queue_size},
+        {"scans_dropped", realtime->scans_dropped},
+        {"updates_delayed", updates_delayed},
+        {"odometry_forgotten", realtime->odometry_forgotten},
+        {"queue_high_water", realtime->queue_high_water},
+        {"replay_seconds", realtime->replay_seconds},
+        {"log_seconds",
+         log.frames.empty() ? 0.0 : log.frames.back().scan.stamp - log.frames.front().scan.stamp},
+        {"arrival_to_done_ms", latency_ms},
+        {"dropped_stamp_ranges", dropped_ranges}};
+  }
   if (backend.accounting) stats["distributed"] = backend.accounting();
   if (!relations.empty()) {
     const eval::Report evaluation = eval::Evaluate(trajectory, relations, {}, log.odometry);

@@ -21,6 +21,8 @@ struct RunRequest {
   std::filesystem::path relations;         // empty: no evaluation
   std::optional<std::uint64_t> max_scans;  // stop after this many frames
   int spawn_workers = 0;
+  // Replay the log in real time at this rate (× the log's speed); empty: offline, every scan.
+  std::optional<double> realtime_rate;
   Progress::Style progress = Progress::Style::kQuiet;
 };
 
@@ -29,6 +31,7 @@ struct RunSummary {
   std::uint64_t scans_processed = 0;
   double slam_seconds = 0.0;
   bool interrupted = false;  // SIGINT/SIGTERM: outputs hold what was processed
+  std::uint64_t scans_dropped = 0;  // --realtime: scans the filter had no time for
   // What the input made the run do that a user should hear of (odometry jumps, map writes beyond
   // the grid's extent), one line each; also in stats.json.
   std::vector<std::string> warnings;

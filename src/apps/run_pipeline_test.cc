@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <fstream>
 #include <iterator>
 #include <numbers>
@@ -183,6 +184,85 @@ TEST(RunSlam, UnknownModeIsRejectedBeforeAnythingIsWritten) {
   request.parameters.distributed.workers = {"tcp://127.0.0.1:1"};
   EXPECT_THROW(RunSlam(request), std::exception);
   EXPECT_FALSE(std::filesystem::exists(request.out / "trajectory.tum"));
+}
+
+// --realtime with room for every scan: nothing can be dropped, so the run is the offline run's
+// bits, and it says that its result depends on timing.
+TEST(RunSlamRealtime, WithoutDropsItIsTheOfflineRun) {
+  RunRequest offline = Request("intel", "intel.orig.bag", "rt_offline");
+  offline.max_scans = 1200;
+  offline.relations.clear();
+  RunRequest realtime = offline;
+  realtime.out = Scratch("rt_roomy");
+  realtime.realtime_rate = 400.0;  // the first 1,200 scans' 230 s in 0.6 s
+  realtime.parameters.node.scan_queue_size = 1200;
+  RunSlam(offline);
+  const RunSummary summary = RunSlam(realtime);
+  EXPECT_EQ(summary.scans_dropped, 0u);
+  for (const char* file : {"trajectory.tum", "map.pgm", "corrected.clf"})
+    EXPECT_EQ(ReadFile(realtime.out / file), ReadFile(offline.out / file)) << file;
+  const nlohmann::json stats = ReadStats(realtime.out);
+  EXPECT_TRUE(stats["timing_dependent"].get<bool>());
+  EXPECT_FALSE(ReadStats(offline.out)["timing_dependent"].get<bool>());
+  const nlohmann::json& rt = stats["realtime"];
+  EXPECT_NE(rt["notice"].get<std::string>().find("depends on"), std::string::npos);
+  EXPECT_EQ(rt["rate"], 400.0);
+  EXPECT_EQ(rt["scans_dropped"], 0);
+  EXPECT_LE(rt["queue_high_water"].get<std::size_t>(), 1200u);
+  EXPECT_GE(rt["queue_high_water"].get<std::size_t>(), 1u);
+  const auto& latency = rt["arrival_to_done_ms"];
+  const auto& step = stats["processed_scan_ms"];
+  ASSERT_EQ(latency.size(), stats["scans_processed"].get<std::size_t>());
+  // A scan is done no sooner than its own processing took.
+  for (std::size_t i = 0; i < latency.size(); ++i)
+    EXPECT_GE(latency[i].get<double>(), step[i].get<double>() - 1e-6) << i;
+}
+
+// A filter that cannot keep up: scans are dropped and counted, their odometry still reaches the
+// filter (every frame has a pose), and the dropped stamps are listed.
+TEST(RunSlamRealtime, AFilterThatFallsBehindDropsScansButKeepsTheirOdometry) {
+  RunRequest request = Request("intel", "intel.orig.bag", "rt_busy");
+  request.max_scans = 2000;
+  request.relations.clear();
+  request.realtime_rate = 20000.0;  // 390 s of log in 20 ms: far more than the filter can do
+  request.parameters.node.scan_queue_size = 2;
+  const RunSummary summary = RunSlam(request);
+  EXPECT_GT(summary.scans_dropped, 1000u);
+  const nlohmann::json stats = ReadStats(request.out);
+  const nlohmann::json& rt = stats["realtime"];
+  EXPECT_EQ(rt["scans_dropped"].get<std::uint64_t>(), summary.scans_dropped);
+  EXPECT_EQ(rt["odometry_forgotten"], 0);
+  EXPECT_LE(rt["queue_high_water"].get<std::size_t>(), 2u);
+  EXPECT_GT(rt["updates_delayed"].get<std::uint64_t>(), 0u);
+  std::uint64_t listed = 0;
+  double previous = 0.0;
+  for (const auto& range : rt["dropped_stamp_ranges"]) {
+    ASSERT_EQ(range.size(), 2u);
+    EXPECT_LE(range[0].get<double>(), range[1].get<double>());
+    EXPECT_GT(range[0].get<double>(), previous);
+    previous = range[1].get<double>();
+    ++listed;
+  }
+  EXPECT_GT(listed, 0u);
+  // Only scans that arrived can have been processed.
+  EXPECT_GE(stats["scans_processed"].get<std::uint64_t>(), 1u);
+  EXPECT_LE(stats["scans_processed"].get<std::uint64_t>(), 2000u - summary.scans_dropped);
+  // One pose per frame read: the dropped ones too.
+  std::ifstream in(request.out / "trajectory.tum");
+  std::string line;
+  int poses = 0;
+  while (std::getline(in, line)) poses += !line.empty() && line[0] != '#' ? 1 : 0;
+  EXPECT_EQ(poses, 2000);
+}
+
+TEST(RunSlamRealtime, ARateThatIsNotPositiveIsRejectedBeforeAnythingIsWritten) {
+  RunRequest request = Request("intel", "intel.orig.bag", "rt_bad");
+  request.relations.clear();
+  for (const double rate : {0.0, -1.0, std::nan("")}) {
+    request.realtime_rate = rate;
+    EXPECT_THROW(RunSlam(request), config::ParameterError);
+    EXPECT_FALSE(std::filesystem::exists(request.out));
+  }
 }
 
 }  // namespace

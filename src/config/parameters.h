@@ -14,8 +14,8 @@
 
 namespace dgmap::config {
 
-// slam_gmapping's node parameters: used by the ROS node, accepted (and ignored) by `dgmap run` so
-// that one YAML file serves both.
+// slam_gmapping's node parameters: used by the ROS node, accepted (and ignored, but for
+// scan_queue_size with --realtime) by `dgmap run` so that one YAML file serves both.
 struct NodeOptions {
   std::string base_frame = "base_link";
   std::string map_frame = "map";
@@ -25,6 +25,9 @@ struct NodeOptions {
   double occ_thresh = 0.25;               // cells above are occupied in the published map
   double transform_publish_period = 0.05; // seconds between map → odom broadcasts (0: off)
   double tf_delay = 0.05;                 // future-dating of map → odom (slam_gmapping: the period)
+  // Ours: scans that wait for a busy filter before the oldest is dropped (the node, and
+  // `dgmap run --realtime`).
+  int scan_queue_size = 100;
 };
 
 // Where the per-particle work runs (our parameters; see the README).

@@ -114,6 +114,21 @@ LaserOdometryStep LaserOdometry::Add(const geometry::SensorFrame& frame) {
   return step;
 }
 
+std::optional<LaserOdometryStep> LaserOdometry::AddOdometry(const Pose2& odometry) {
+  if (!last_odometry_) return std::nullopt;
+  const Pose2 increment = geometry::Relative(*last_odometry_, odometry);
+  last_odometry_ = odometry;
+  const std::array<double, 3> sigma = MotionSigmas(increment, motion_);
+  const Matrix3 motion = matching::Diagonal(sigma[0] * sigma[0], sigma[1] * sigma[1], sigma[2] * sigma[2]);
+  const Pose2 previous = pose_.mean;
+  pose_.mean = geometry::Compose(previous, increment);
+  pose_.covariance = matching::Add(pose_.covariance, matching::RotateCovariance(motion, previous.theta));
+  LaserOdometryStep step;
+  step.pose = pose_.mean;
+  step.increment_covariance = motion;  // nothing matched: all of the wheels' uncertainty is left
+  return step;
+}
+
 void LaserOdometry::Insert(const Pose2& pose, const matching::PreparedScan& scan) {
   last_keyframe_ = pose;
   const int half = std::max(1, options_.keyframes_per_map / 2);

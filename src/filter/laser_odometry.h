@@ -46,6 +46,10 @@ class LaserOdometry {
 
   // The next scan with its wheel odometry, in stamp order.
   LaserOdometryStep Add(const geometry::SensorFrame& frame);
+  // A frame whose scan was dropped (a real-time front end fell behind): the wheel odometry's
+  // increment alone, as when a match fails. Empty before the first scan (the front end's frame is
+  // then still the wheel odometry's).
+  std::optional<LaserOdometryStep> AddOdometry(const geometry::Pose2& odometry);
 
  private:
   void Insert(const geometry::Pose2& pose, const matching::PreparedScan& scan);

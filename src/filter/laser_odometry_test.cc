@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <numbers>
+#include <optional>
 #include <vector>
 
 #include "filter/slam_session.h"
@@ -59,6 +60,41 @@ TEST(LaserOdometry, HoldsTheHeadingWhereTheWheelsLoseIt) {
   EXPECT_LT(worst_front_end, 0.1);
 }
 
+// A real-time front end that fell behind hands over frames without their scans: before the first
+// scan the wheel odometry is the front end's frame; after it, such a frame moves by the wheels alone
+// with all of their noise left, and the next scan's match takes the heading back.
+TEST(LaserOdometry, FramesWithoutScansMoveByTheWheelsAndTheNextMatchHolds) {
+  const Drive drive = MakeDrive(testing::Room(), {-1.0, -0.5, 0.0}, {0.1, 0.0, 2.0 * std::numbers::pi / 60.0},
+                                200, 0.10, 0.05);
+  LaserOdometry front_end({.enabled = true}, {}, {}, {.delta = 0.05});
+  EXPECT_FALSE(front_end.AddOdometry(drive.frames[0].odometry).has_value());
+  double worst = 0.0;
+  int matched = 0, without_scans = 0;
+  LaserOdometryStep previous = front_end.Add(drive.frames[1]);
+  EXPECT_EQ(previous.pose, drive.frames[1].odometry);
+  for (std::size_t i = 2; i < drive.frames.size(); ++i) {
+    if (i % 4 == 0) {
+      const std::optional<LaserOdometryStep> step = front_end.AddOdometry(drive.frames[i].odometry);
+      ASSERT_TRUE(step.has_value());
+      const Pose2 wheels = geometry::Relative(drive.frames[i - 1].odometry, drive.frames[i].odometry);
+      const Pose2 moved = geometry::Relative(previous.pose, step->pose);
+      EXPECT_NEAR(moved.x, wheels.x, 1e-12);
+      EXPECT_NEAR(moved.theta, wheels.theta, 1e-12);
+      EXPECT_GT(step->increment_covariance[2][2], 0.0);
+      EXPECT_FALSE(step->matched);
+      previous = *step;
+      ++without_scans;
+    } else {
+      previous = front_end.Add(drive.frames[i]);
+      matched += previous.matched ? 1 : 0;
+      worst = std::max(worst, HeadingError(previous.pose, drive.truth[i]));
+    }
+  }
+  EXPECT_EQ(without_scans, 49);
+  EXPECT_EQ(matched, 149);
+  EXPECT_LT(worst, 0.1);
+}
+
 TEST(LaserOdometry, KeepsTheWheelsAlongAFeaturelessCorridorAndTheLaserAcrossIt) {
   const std::vector<testing::Segment> corridor = {{{-50, -1}, {50, -1}}, {{-50, 1}, {50, 1}}};
   // Straight down the middle; the odometry reports 5 % too far and drifts 3°/m to the left.
@@ -111,6 +147,44 @@ TEST(SlamSession, LaserOdometryGivesTheSameBitsTwice) {
     worst = std::max(worst, HeadingError(runs[0][i].pose, drive.truth[i]));
   }
   EXPECT_LT(worst, 0.03);
+}
+
+// With scans dropped (the first two and every fifth, as a real-time replay that fell behind does),
+// the session with laser odometry and matched poses between updates is still the same bits twice
+// and still holds the heading.
+TEST(SlamSession, LaserOdometryWithDroppedScansGivesTheSameBitsTwice) {
+  const Drive drive = MakeDrive(testing::Room(), {-1.0, -0.5, 0.0}, {0.1, 0.0, 2.0 * std::numbers::pi / 60.0},
+                                120, 0.10, 0.05);
+  SlamOptions options;
+  options.filter.particles = 6;
+  options.grid = {.delta = 0.05};
+  options.laser_odometry.enabled = true;
+  options.trajectory.between_updates = BetweenUpdates::kMatched;
+  std::vector<std::vector<StampedFramePose>> runs;
+  for (int run = 0; run < 2; ++run) {
+    InProcessBackend backend;
+    SlamSession session(options, backend);
+    for (std::size_t i = 0; i < drive.frames.size(); ++i) {
+      const geometry::SensorFrame& frame = drive.frames[i];
+      if (i < 2 || i % 5 == 0) {
+        session.AddOdometry(frame.scan.stamp, frame.odometry);
+      } else {
+        session.Add(frame);
+      }
+    }
+    runs.push_back(session.BestTrajectory());
+  }
+  ASSERT_EQ(runs[0].size(), drive.frames.size());
+  ASSERT_EQ(runs[0].size(), runs[1].size());
+  double worst = 0.0;
+  for (std::size_t i = 0; i < runs[0].size(); ++i) {
+    EXPECT_EQ(runs[0][i].pose, runs[1][i].pose) << i;
+    // From the first update on (the motion before it, sampled without a scan, turns the whole map).
+    if (i >= 2)
+      worst = std::max(worst, HeadingError(geometry::Relative(runs[0][2].pose, runs[0][i].pose),
+                                           geometry::Relative(drive.truth[2], drive.truth[i])));
+  }
+  EXPECT_LT(worst, 0.05);
 }
 
 }  // namespace

@@ -24,13 +24,10 @@ bool ParticleFilter::ShouldProcess(double stamp) const {
          (o.temporalUpdate >= 0.0 && stamp - last_update_stamp_ > o.temporalUpdate);
 }
 
-StepOutcome ParticleFilter::ProcessScan(const geometry::SensorFrame& frame,
-                                        const std::optional<matching::Matrix3>& motion_covariance) {
+std::uint64_t ParticleFilter::Predict(const Pose2& odometry,
+                                      const std::optional<matching::Matrix3>& motion_covariance) {
   const std::uint64_t frame_index = frames_seen_++;
-  StepOutcome outcome;
-
-  // 1. Predict: move every particle by the motion model, on every scan.
-  const Pose2 odometry_before = last_odometry_.value_or(frame.odometry);
+  const Pose2 odometry_before = last_odometry_.value_or(odometry);
   const std::optional<matching::Matrix3> factor =
       motion_covariance ? std::optional(CholeskyFactor(*motion_covariance)) : std::nullopt;
   for (std::size_t slot = 0; slot < particles_.size(); ++slot) {
@@ -38,12 +35,30 @@ StepOutcome ParticleFilter::ProcessScan(const geometry::SensorFrame& frame,
                                      random_.Gaussian(RandomStream::kMotion, frame_index, slot, 1),
                                      random_.Gaussian(RandomStream::kMotion, frame_index, slot, 2)};
     particles_[slot].pose =
-        factor ? SampleCorrelatedMotion(particles_[slot].pose, odometry_before, frame.odometry, *factor, z)
-               : SampleMotion(particles_[slot].pose, odometry_before, frame.odometry, options_.motion, z);
+        factor ? SampleCorrelatedMotion(particles_[slot].pose, odometry_before, odometry, *factor, z)
+               : SampleMotion(particles_[slot].pose, odometry_before, odometry, options_.motion, z);
   }
-  linear_distance_ += std::hypot(frame.odometry.x - odometry_before.x, frame.odometry.y - odometry_before.y);
-  angular_distance_ += std::abs(geometry::NormalizeAngle(frame.odometry.theta - odometry_before.theta));
-  last_odometry_ = frame.odometry;
+  linear_distance_ += std::hypot(odometry.x - odometry_before.x, odometry.y - odometry_before.y);
+  angular_distance_ += std::abs(geometry::NormalizeAngle(odometry.theta - odometry_before.theta));
+  last_odometry_ = odometry;
+  return frame_index;
+}
+
+StepOutcome ParticleFilter::ProcessOdometry(double stamp, const Pose2& odometry,
+                                            const std::optional<matching::Matrix3>& motion_covariance) {
+  Predict(odometry, motion_covariance);
+  StepOutcome outcome;
+  outcome.update_due = ShouldProcess(stamp);
+  outcome.best_particle = best_particle();
+  return outcome;
+}
+
+StepOutcome ParticleFilter::ProcessScan(const geometry::SensorFrame& frame,
+                                        const std::optional<matching::Matrix3>& motion_covariance) {
+  StepOutcome outcome;
+
+  // 1. Predict: move every particle by the motion model, on every scan.
+  const std::uint64_t frame_index = Predict(frame.odometry, motion_covariance);
 
   // 2. Decide whether this scan updates the filter.
   if (!ShouldProcess(frame.scan.stamp)) {

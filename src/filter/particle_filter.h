@@ -74,6 +74,8 @@ struct StepOutcome {
   double odometry_jump = 0.0;
   // SlamSession: readings of this scan beyond geometry::kMaxPlausibleRange (taken as no return).
   std::size_t implausible_ranges = 0;
+  // ProcessOdometry: the filter was due for an update at this frame, but it had no scan.
+  bool update_due = false;
 };
 
 class ParticleFilter {
@@ -85,6 +87,12 @@ class ParticleFilter {
   // covariance in the previous odometry pose's frame: the laser-odometry front end's).
   StepOutcome ProcessScan(const geometry::SensorFrame& frame,
                           const std::optional<matching::Matrix3>& motion_covariance = std::nullopt);
+  // Step 1 only, for a frame whose scan was dropped (a real-time front end fell behind): its
+  // odometry step reaches the motion model as every frame's does (with the same random numbers as
+  // when the scan is there; `motion_covariance` as in ProcessScan). An update it was due for waits
+  // for the next scan.
+  StepOutcome ProcessOdometry(double stamp, const geometry::Pose2& odometry,
+                              const std::optional<matching::Matrix3>& motion_covariance = std::nullopt);
 
   const std::vector<Particle>& particles() const { return particles_; }
   const std::vector<double>& normalized_weights() const { return weights_; }
@@ -97,6 +105,9 @@ class ParticleFilter {
 
  private:
   bool ShouldProcess(double stamp) const;
+  // Step 1; returns the frame's index.
+  std::uint64_t Predict(const geometry::Pose2& odometry,
+                        const std::optional<matching::Matrix3>& motion_covariance);
   void NormalizeWeights();
   std::vector<int> LowVarianceResample(std::uint64_t frame) const;
 

@@ -48,6 +48,28 @@ StepOutcome SlamSession::Add(const geometry::SensorFrame& input) {
   return outcome;
 }
 
+StepOutcome SlamSession::AddOdometry(double stamp, const geometry::Pose2& input) {
+  const Reanchoring odometry = Reanchor(input);
+  geometry::Pose2 pose = odometry.pose;
+  std::optional<matching::Matrix3> motion_covariance;
+  if (laser_odometry_) {
+    // No scan to match: the front end goes on with the wheels alone, as when a match fails (before
+    // its first scan its frame is the wheel odometry's, and the filter takes the motion model's).
+    if (const std::optional<LaserOdometryStep> step = laser_odometry_->AddOdometry(pose)) {
+      pose = step->pose;
+      motion_covariance = step->increment_covariance;
+    }
+  }
+  StepOutcome outcome = filter_.ProcessOdometry(stamp, pose, motion_covariance);
+  outcome.odometry_jump = odometry.jump;
+  stamps_.push_back(stamp);
+  odometry_.push_back(pose);
+  // BetweenUpdates::kMatched: no scan to keep, so the frame keeps its spread pose (its interval's
+  // smoothing still takes its odometry).
+  if (filter_.options().trajectory.between_updates == BetweenUpdates::kMatched) match_offsets_.emplace_back();
+  return outcome;
+}
+
 SlamSession::Reanchoring SlamSession::Reanchor(const geometry::Pose2& raw) {
   const std::optional<geometry::Pose2> previous = last_raw_odometry_;
   last_raw_odometry_ = raw;
@@ -80,7 +102,9 @@ std::vector<StampedFramePose> SlamSession::BestTrajectory() const {
   const std::vector<TrajectoryPoint> corrected = filter_.BestTrajectory();
   poses.reserve(stamps_.size());
   std::size_t next = 0;
-  geometry::Pose2 anchor_pose, anchor_odometry;
+  // Before the first update (when the first frames' scans were dropped) the particles' start,
+  // the identity, is at the first frame's odometry.
+  geometry::Pose2 anchor_pose, anchor_odometry = odometry_.front();
   for (std::size_t frame = 0; frame < stamps_.size(); ++frame) {
     StampedFramePose pose{stamps_[frame], {}, false};
     if (next < corrected.size() && corrected[next].frame == frame) {
@@ -89,7 +113,6 @@ std::vector<StampedFramePose> SlamSession::BestTrajectory() const {
       pose.processed = true;
       ++next;
     }
-    // The first frame is always processed, so every frame has an anchor.
     pose.pose = geometry::Compose(anchor_pose, geometry::Relative(anchor_odometry, odometry_[frame]));
     poses.push_back(pose);
   }

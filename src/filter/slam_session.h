@@ -28,6 +28,12 @@ class SlamSession {
   // previous frame's is taken as an odometry reset or a corrupt sample: the filter sees no motion
   // for it, and the odometry after it continues from there (StepOutcome::odometry_jump reports it).
   StepOutcome Add(const geometry::SensorFrame& frame);
+  // Adds a frame whose scan was dropped (a real-time front end fell behind): the filter moves its
+  // particles by the odometry step (ParticleFilter::ProcessOdometry; with laser_odometry, the front
+  // end's wheel-only step) and the frame gets a pose in BestTrajectory like any frame between
+  // updates, except that BetweenUpdates::kMatched has no scan of it to match (its spread pose,
+  // smoothed with its matched neighbours').
+  StepOutcome AddOdometry(double stamp, const geometry::Pose2& odometry);
 
   // GMapping prints "the odometry has a big jump here" when the odometry moved more than 20 m
   // between two filter updates, and goes on, wherever the bad value leads (a sample at 1e6 m grows

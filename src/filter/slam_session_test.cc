@@ -274,5 +274,115 @@ TEST(SlamSessionOdometry, StepsWithinTheLimitAreMotion) {
             0.8 * SlamSession::kOdometryJumpLimit);
 }
 
+// A real-time front end that falls behind drops scans but hands the filter their odometry
+// (AddOdometry). A dropped scan the filter was not due to process changes nothing: the particles
+// move by the same step with the same random numbers, so the run is the same bits.
+TEST(SlamSessionDroppedScans, AScanThatWasNotDueChangesNothing) {
+  const Drive drive = RoomDrive(80);
+  for (const BetweenUpdates mode : {BetweenUpdates::kOdometry, BetweenUpdates::kMatched}) {
+    const auto offline = RunSession(drive, mode);
+    InProcessBackend backend;
+    SlamSession session(Options(mode), backend);
+    // Scans dropped in every other interval between two updates (the interval's index is odd).
+    std::vector<bool> drops(offline.size(), false);
+    for (std::size_t i = 0, interval = 0; i < offline.size(); ++i) {
+      interval += offline[i].processed ? 1 : 0;
+      drops[i] = !offline[i].processed && i % 3 == 1 && interval % 2 == 1;
+    }
+    int dropped = 0;
+    for (std::size_t i = 0; i < drive.frames.size(); ++i) {
+      const geometry::SensorFrame& frame = drive.frames[i];
+      if (drops[i]) {
+        const StepOutcome outcome = session.AddOdometry(frame.scan.stamp, frame.odometry);
+        EXPECT_FALSE(outcome.processed);
+        EXPECT_FALSE(outcome.update_due);
+        ++dropped;
+      } else {
+        EXPECT_EQ(session.Add(frame).processed, offline[i].processed) << i;
+      }
+    }
+    ASSERT_GT(dropped, 10);
+    const auto poses = session.BestTrajectory();
+    ASSERT_EQ(poses.size(), offline.size());
+    // Matched mode cannot match a frame without its scan, and it fuses each interval between two
+    // updates as a whole (SmoothInterval): an interval with a dropped scan differs from the offline
+    // one, a little; every other interval is the same bits.
+    std::size_t same_intervals = 0, changed_intervals = 0;
+    for (std::size_t first = 0; first < poses.size();) {
+      std::size_t last = first + 1;
+      while (last < poses.size() && !offline[last].processed) ++last;
+      bool drop = false;
+      for (std::size_t i = first + 1; i < last; ++i) drop = drop || drops[i];
+      for (std::size_t i = first; i < std::min(last, poses.size()); ++i) {
+        EXPECT_EQ(poses[i].stamp, offline[i].stamp);
+        if (mode == BetweenUpdates::kOdometry || !drop || offline[i].processed) {
+          EXPECT_EQ(poses[i].pose, offline[i].pose) << i;
+        } else {
+          EXPECT_LT(std::hypot(poses[i].pose.x - offline[i].pose.x, poses[i].pose.y - offline[i].pose.y), 0.05)
+              << i;
+        }
+      }
+      (drop ? changed_intervals : same_intervals) += 1;
+      first = last;
+    }
+    EXPECT_GT(same_intervals, 0u);
+    EXPECT_GT(changed_intervals, 0u);
+  }
+}
+
+// A dropped scan the filter was due for: the update waits for the next scan, which is processed
+// instead; every frame still gets a pose.
+TEST(SlamSessionDroppedScans, ADueUpdateWaitsForTheNextScan) {
+  const Drive drive = RoomDrive(60);
+  const auto offline = RunSession(drive, BetweenUpdates::kOdometry);
+  std::size_t due = 0;
+  for (std::size_t i = 1; i < offline.size() && due == 0; ++i)
+    if (offline[i].processed) due = i;
+  ASSERT_GT(due, 0u);
+  InProcessBackend backend;
+  SlamSession session(Options(BetweenUpdates::kOdometry), backend);
+  for (std::size_t i = 0; i < drive.frames.size(); ++i) {
+    const geometry::SensorFrame& frame = drive.frames[i];
+    if (i == due) {
+      const StepOutcome outcome = session.AddOdometry(frame.scan.stamp, frame.odometry);
+      EXPECT_TRUE(outcome.update_due);
+      EXPECT_FALSE(outcome.processed);
+    } else if (i == due + 1) {
+      EXPECT_TRUE(session.Add(frame).processed);
+    } else {
+      session.Add(frame);
+    }
+  }
+  const auto poses = session.BestTrajectory();
+  ASSERT_EQ(poses.size(), drive.frames.size());
+  EXPECT_FALSE(poses[due].processed);
+  EXPECT_TRUE(poses[due + 1].processed);
+  // The first update before: untouched.
+  for (std::size_t i = 0; i < due; ++i) EXPECT_EQ(poses[i].pose, offline[i].pose) << i;
+}
+
+// When the very first scans are dropped, the frames before the first update lie at their odometry
+// relative to the first frame (the particles' start).
+TEST(SlamSessionDroppedScans, FramesBeforeTheFirstUpdateFollowTheOdometry) {
+  const Drive drive = RoomDrive(20);
+  InProcessBackend backend;
+  SlamSession session(Options(BetweenUpdates::kOdometry), backend);
+  for (std::size_t i = 0; i < 3; ++i)
+    EXPECT_TRUE(
+        session.AddOdometry(drive.frames[i].scan.stamp, drive.frames[i].odometry).update_due);
+  for (std::size_t i = 3; i < drive.frames.size(); ++i) session.Add(drive.frames[i]);
+  EXPECT_EQ(session.filter().frames_seen(), drive.frames.size());
+  const auto poses = session.BestTrajectory();
+  ASSERT_EQ(poses.size(), drive.frames.size());
+  for (std::size_t i = 0; i < 3; ++i) {
+    const geometry::Pose2 expected =
+        geometry::Relative(drive.frames[0].odometry, drive.frames[i].odometry);
+    EXPECT_NEAR(poses[i].pose.x, expected.x, 1e-12) << i;
+    EXPECT_NEAR(poses[i].pose.y, expected.y, 1e-12) << i;
+    EXPECT_NEAR(poses[i].pose.theta, expected.theta, 1e-12) << i;
+  }
+  EXPECT_TRUE(poses[3].processed);
+}
+
 }  // namespace
 }  // namespace dgmap::filter

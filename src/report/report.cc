@@ -112,6 +112,33 @@ std::vector<TableRow> SummaryRows(const ReportInput& input) {
                     const auto median = Median(run.processed_scan_ms);
                     return median ? fmt::format("{} ({:.1f})", mean, *median) : mean;
                   }});
+  const bool any_realtime =
+      std::any_of(input.runs.begin(), input.runs.end(),
+                  [](const RunOutput& run) { return Find(run.stats, {"realtime"}) != nullptr; });
+  if (any_realtime) {
+    rows.push_back({"real time: rate, queue", [](const RunOutput& run) {
+                      if (Find(run.stats, {"realtime"}) == nullptr) return std::string("offline");
+                      return Format(Number(run.stats, {"realtime", "rate"}), "{:g}×") + ", " +
+                             Text(run.stats, {"realtime", "queue_capacity"}) + " scans";
+                    }});
+    rows.push_back({"real time: scans dropped (updates delayed)", [](const RunOutput& run) {
+                      if (Find(run.stats, {"realtime"}) == nullptr) return std::string(kNone);
+                      return Text(run.stats, {"realtime", "scans_dropped"}) + " (" +
+                             Text(run.stats, {"realtime", "updates_delayed"}) + ")";
+                    }});
+    rows.push_back(
+        {"real time: arrival to done, median / max [ms]", [](const RunOutput& run) {
+           const nlohmann::json* latency = Find(run.stats, {"realtime", "arrival_to_done_ms"});
+           if (latency == nullptr || !latency->is_array() || latency->empty())
+             return std::string(kNone);
+           std::vector<double> values;
+           for (const auto& value : *latency)
+             if (value.is_number()) values.push_back(value.get<double>());
+           if (values.empty()) return std::string(kNone);
+           const double largest = *std::max_element(values.begin(), values.end());
+           return fmt::format("{:.0f} / {:.0f}", *Median(values), largest);
+         }});
+  }
   rows.push_back({"peak memory [MB]", [](const RunOutput& run) {
                     return Format(Number(run.stats, {"peak_memory_mb"}), "{:.1f}");
                   }});

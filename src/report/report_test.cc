@@ -238,6 +238,31 @@ TEST_F(ReportTest, ComparedRunsBecomeColumnsAndSeries) {
   EXPECT_EQ(Count(html, "<img class=\"map\""), 2u);
 }
 
+// A real-time replay says in the report that its result depends on timing, with its drops and
+// latencies beside an offline run's.
+TEST_F(ReportTest, ARealTimeRunSaysItsResultDependsOnTiming) {
+  const std::filesystem::path realtime = scratch_.File("sim/realtime");
+  std::filesystem::copy(run_, realtime);
+  nlohmann::json stats = nlohmann::json::parse(std::ifstream(realtime / "stats.json"));
+  stats["timing_dependent"] = true;
+  stats["realtime"] = {{"notice", "real-time replay: this result depends on timing"},
+                       {"rate", 8.0},
+                       {"queue_capacity", 100},
+                       {"scans_dropped", 57},
+                       {"updates_delayed", 9},
+                       {"arrival_to_done_ms", {40.0, 250.0, 90.0}}};
+  WriteStats(realtime, stats);
+  ReportInput input;
+  input.runs.push_back(LoadRun(run_));
+  input.runs.push_back(LoadRun(realtime));
+  const std::string html = ReportHtml(input, DrawPictures(input));
+  EXPECT_NE(html.find("realtime: real-time replay: this result depends on timing"),
+            std::string::npos);
+  for (const char* value : {"<td>offline</td><td>8×, 100 scans</td>", "<td>–</td><td>57 (9)</td>",
+                            "<td>–</td><td>90 / 250</td>"})
+    EXPECT_NE(html.find(value), std::string::npos) << value;
+}
+
 TEST_F(ReportTest, MissingRelationsFileLeavesANoteAndTheRunsOwnNumbers) {
   nlohmann::json stats = nlohmann::json::parse(std::ifstream(run_ / "stats.json"));
   stats["evaluation"] = {{"relations_file", "nowhere/relations"},

@@ -123,6 +123,14 @@ RunOutput LoadRun(const std::filesystem::path& directory, const RunLoadOptions& 
     throw std::runtime_error(trajectory.string() + ": not found");
   }
   run.trajectory = eval::ReadTrajectory(trajectory);
+  // A real-time replay says so: its drops, and so its result, depend on the machine's speed.
+  if (const auto realtime = run.stats.find("realtime");
+      realtime != run.stats.end() && realtime->is_object()) {
+    const auto notice = realtime->find("notice");
+    run.notes.push_back(notice != realtime->end() && notice->is_string()
+                            ? notice->get<std::string>()
+                            : std::string("real-time replay: the result depends on timing"));
+  }
 
   if (const auto relations = FindRelations(run.stats, options, run)) {
     EvaluateRelations(*relations, run);

@@ -7,8 +7,9 @@
 add_library(dgmap_ros_bridge slam_bridge.cc)
 # PRIVATE: the core's C++20 requirements must not reach the C++17 node through this target.
 target_link_libraries(dgmap_ros_bridge PRIVATE dgmap_run dgmap_warnings)
-dgmap_test(ros_bridge_test SOURCES slam_bridge_test.cc scan_queue_test.cc
+dgmap_test(ros_bridge_test SOURCES slam_bridge_test.cc
   LIBS dgmap_ros_bridge dgmap_run Threads::Threads)
+add_dependencies(ros_bridge_test dgmap)  # the workers it spawns
 
 if(NOT DGMAP_WITH_ROS)
   return()
@@ -80,7 +81,7 @@ set_target_properties(dgmap_node PROPERTIES
   CXX_STANDARD 17 CXX_STANDARD_REQUIRED ON
   RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
 target_link_libraries(dgmap_node PRIVATE
-  dgmap_ros_bridge dgmap_ros_node_dependencies Threads::Threads dgmap_warnings)
+  dgmap_ros_bridge dgmap_realtime dgmap_ros_node_dependencies Threads::Threads dgmap_warnings)
 
 # A ROS package "dgmap" in the build tree, so that roslaunch finds the node and its launch files:
 #   ROS_PACKAGE_PATH=BUILD/ros_package:/usr/share roslaunch dgmap slam_gmapping.launch

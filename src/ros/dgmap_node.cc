@@ -40,7 +40,9 @@
 #include <thread>
 #include <vector>
 
-#include "ros/scan_queue.h"
+#include <unistd.h>
+
+#include "realtime/scan_queue.h"
 #include "ros/slam_bridge.h"
 
 namespace dgmap::rosnode {
@@ -52,9 +54,41 @@ constexpr double kTfCacheSeconds = 120.0;
 // Parameters of the node itself rather than of SLAM; SlamBridge does not know them.
 struct NodeOnlyOptions {
   std::string trajectory_file;  // the final trajectory (TUM) is written here at shutdown
-  int scan_queue_size = 100;    // scans waiting for the filter before the oldest is dropped
   double tf_timeout = 1.0;      // ROS-time seconds to wait for the odometry of a scan
+  int spawn_workers = 0;        // `dgmap worker` processes to start on 127.0.0.1
+  std::string worker_program;   // the `dgmap` they run; empty: the one beside this node
 };
+
+// What waits for the filter: the message, or once the queue dropped it, only its stamp (the
+// odometry is in tf's buffer).
+struct QueuedScan {
+  sensor_msgs::LaserScan::ConstPtr message;
+  ros::Time stamp;
+};
+
+// An integer parameter >= minimum, or an error naming it.
+int IntegerParameter(const XmlRpc::XmlRpcValue& value, const std::string& full_name,
+                     const std::string& text, int minimum) {
+  XmlRpc::XmlRpcValue copy = value;  // XmlRpcValue's conversions are not const
+  if (copy.getType() != XmlRpc::XmlRpcValue::TypeInt || static_cast<int>(copy) < minimum) {
+    throw std::runtime_error("ROS parameter " + full_name + ": expected an integer >= " +
+                             std::to_string(minimum) + ", got '" + text + "'");
+  }
+  return static_cast<int>(copy);
+}
+
+// The `dgmap` program that ~spawn_workers runs: ~worker_program, else $DGMAP_WORKER_PROGRAM (the
+// back-end factory reads it), else the one beside this node (the build tree and the installed
+// package both put it there).
+std::string WorkerProgram(const NodeOnlyOptions& options) {
+  if (!options.worker_program.empty()) return options.worker_program;
+  if (const char* program = std::getenv("DGMAP_WORKER_PROGRAM"); program && *program) return "";
+  char self[4096];
+  const ssize_t length = readlink("/proc/self/exe", self, sizeof self - 1);
+  if (length <= 0) return "dgmap";  // then execvp looks in PATH
+  std::string path(self, static_cast<std::size_t>(length));
+  return path.substr(0, path.rfind('/') + 1) + "dgmap";
+}
 
 // tf2 rejects frame ids with a leading slash, which pre-Hydro drivers and bags still send.
 std::string FrameName(const std::string& frame) {
@@ -107,12 +141,10 @@ std::vector<Parameter> ReadPrivateParameters(const ros::NodeHandle& private_nh,
     const std::string text = ParameterText(value, full_name);
     if (name == "trajectory_file") {
       node_only.trajectory_file = text;
-    } else if (name == "scan_queue_size") {
-      if (value.getType() != XmlRpc::XmlRpcValue::TypeInt || static_cast<int>(value) < 1) {
-        throw std::runtime_error("ROS parameter " + full_name +
-                                 ": expected an integer >= 1, got '" + text + "'");
-      }
-      node_only.scan_queue_size = static_cast<int>(value);
+    } else if (name == "spawn_workers") {
+      node_only.spawn_workers = IntegerParameter(value, full_name, text, 0);
+    } else if (name == "worker_program") {
+      node_only.worker_program = text;
     } else if (name == "tf_timeout") {
       char* end = nullptr;
       const double seconds = std::strtod(text.c_str(), &end);
@@ -126,9 +158,9 @@ std::vector<Parameter> ReadPrivateParameters(const ros::NodeHandle& private_nh,
     } else {
       throw std::runtime_error(
           "unknown ROS parameter " + full_name +
-          " (dgmap_node takes slam_gmapping's parameters, mode, workers, "
-          "local_workers, secret_key, insecure, seed, trajectory_file, scan_queue_size, "
-          "tf_timeout)");
+          " (dgmap_node takes slam_gmapping's parameters, mode, workers, local_workers, "
+          "spawn_workers, split, secret_key, insecure, seed, trajectory_file, scan_queue_size, "
+          "tf_timeout, worker_program)");
     }
   }
   return parameters;
@@ -147,7 +179,8 @@ class DgmapNode {
         options_(options),
         tf_buffer_(ros::Duration(kTfCacheSeconds)),
         tf_listener_(tf_buffer_),
-        queue_(static_cast<std::size_t>(options.scan_queue_size)) {
+        queue_(static_cast<std::size_t>(settings_.scan_queue_size),
+               [](QueuedScan& scan) { scan.message.reset(); }) {
     settings_.base_frame = FrameName(settings_.base_frame);
     settings_.odom_frame = FrameName(settings_.odom_frame);
     settings_.map_frame = FrameName(settings_.map_frame);
@@ -164,7 +197,7 @@ class DgmapNode {
     }
     PublishDropped();
     // Subscribed last: everything a scan needs exists by then.
-    scan_subscriber_ = nh_.subscribe("scan", static_cast<std::uint32_t>(options.scan_queue_size),
+    scan_subscriber_ = nh_.subscribe("scan", static_cast<std::uint32_t>(settings_.scan_queue_size),
                                      &DgmapNode::OnScan, this, ros::TransportHints().tcpNoDelay());
   }
 
@@ -196,6 +229,8 @@ class DgmapNode {
     }
     PublishDropped();
     FinalLog(false, Summary());
+    const std::string distributed = bridge_.DistributedJson();
+    if (distributed != "{}") FinalLog(false, "distributed: " + distributed);
     return ok;
   }
 
@@ -215,18 +250,37 @@ class DgmapNode {
       ++throttled_;
       return;
     }
-    if (queue_.Push(scan)) Dropped("the filter is busy: the scan queue is full");
+    if (queue_.Push({scan, scan->header.stamp}))
+      Dropped("the filter is busy: the scan queue is full (its odometry still reaches the filter)");
   }
 
   void RunFilter() {
-    while (std::optional<sensor_msgs::LaserScan::ConstPtr> scan = queue_.Pop()) {
+    while (std::optional<realtime::ScanQueue<QueuedScan>::Entry> entry = queue_.Pop()) {
       try {
-        Process(**scan);
+        if (entry->scan_dropped) {
+          ProcessOdometryOf(entry->item.stamp);
+        } else {
+          Process(*entry->item.message);
+        }
       } catch (const std::exception& error) {
         ++rejected_;
         Dropped(std::string("rejected: ") + error.what());
       }
     }
+  }
+
+  // A scan the queue dropped (already counted): the filter still gets its odometry, as `dgmap
+  // run --realtime` gives it, unless tf no longer has it.
+  void ProcessOdometryOf(const ros::Time& stamp) {
+    if (stamp < last_stamp_) return;
+    const std::optional<Pose2D> odometry = Odometry(stamp);
+    if (!odometry) return;
+    const StepReport report = bridge_.AddOdometry(stamp.toSec(), *odometry);
+    last_stamp_ = stamp;
+    ++added_;
+    ++odometry_only_;
+    for (const std::string& warning : report.warnings)
+      ROS_WARN_THROTTLE(2.0, "dgmap_node: %s", warning.c_str());
   }
 
   void Process(const sensor_msgs::LaserScan& message) {
@@ -440,7 +494,8 @@ class DgmapNode {
   std::string Summary() const {
     std::ostringstream text;
     text << received_ << " scans received, " << throttled_ << " skipped by throttle_scans, "
-         << added_ << " added to the filter (" << processed_ << " processed), " << DroppedTotal()
+         << added_ << " added to the filter (" << processed_ << " processed, " << odometry_only_
+         << " dropped ones as odometry only), " << DroppedTotal()
          << " dropped (queue full: " << queue_.dropped() << ", no odometry: " << no_odometry_
          << ", no laser mount: " << no_mount_ << ", out of order: " << out_of_order_
          << ", rejected: " << rejected_ << "), queue high water " << queue_.high_water() << " of "
@@ -465,7 +520,7 @@ class DgmapNode {
   ros::Timer transform_timer_;
   ros::Subscriber scan_subscriber_;
 
-  ScanQueue<sensor_msgs::LaserScan::ConstPtr> queue_;
+  realtime::ScanQueue<QueuedScan> queue_;
   std::thread filter_thread_;
   std::thread map_thread_;
 
@@ -502,6 +557,7 @@ class DgmapNode {
   std::atomic<std::uint64_t> throttled_{0};
   std::atomic<std::uint64_t> added_{0};
   std::atomic<std::uint64_t> processed_{0};
+  std::atomic<std::uint64_t> odometry_only_{0};
   std::atomic<std::uint64_t> no_odometry_{0};
   std::atomic<std::uint64_t> no_mount_{0};
   std::atomic<std::uint64_t> out_of_order_{0};
@@ -532,12 +588,19 @@ int main(int argc, char** argv) {
   NodeOnlyOptions node_only;
   std::unique_ptr<SlamBridge> bridge;
   try {
-    bridge = std::make_unique<SlamBridge>(ReadPrivateParameters(private_nh, node_only));
+    const std::vector<Parameter> parameters = ReadPrivateParameters(private_nh, node_only);
+    BridgeOptions options;
+    options.spawn_workers = node_only.spawn_workers;
+    if (options.spawn_workers > 0) options.worker_program = WorkerProgram(node_only);
+    bridge = std::make_unique<SlamBridge>(parameters, options);
   } catch (const std::exception& error) {
     ROS_FATAL("dgmap_node: %s", error.what());
     return 2;
   }
   ROS_INFO("dgmap_node: parameters %s", bridge->ParametersJson().c_str());
+  if (node_only.spawn_workers > 0) {
+    ROS_INFO("dgmap_node: started %d worker process(es) on 127.0.0.1", node_only.spawn_workers);
+  }
   DgmapNode node(*bridge, node_only);
   ros::AsyncSpinner spinner(1);
   spinner.start();

@@ -119,7 +119,7 @@ def launch_parameters(env, directory):
     import yaml
     dump = subprocess.run(["roslaunch", "--dump-params", "dgmap", "slam_gmapping.launch"],
                           env=env, check=True, capture_output=True, text=True).stdout
-    node_only = {"trajectory_file", "scan_queue_size", "tf_timeout"}
+    node_only = {"trajectory_file", "tf_timeout", "spawn_workers", "worker_program"}
     parameters = {}
     for name, value in yaml.safe_load(dump).items():
         prefix = "/slam_gmapping/"
@@ -190,6 +190,16 @@ class Observer:
     def on_dropped(self, message):
         with self.lock:
             self.dropped = message.data
+
+
+def node_summary(node_log, path):
+    """(received, added, processed, odometry only, dropped) from the node's final summary."""
+    summary = re.search(r"(\d+) scans received, .*? (\d+) added to the filter \((\d+) "
+                        r"processed, (\d+) dropped ones as odometry only\), (\d+) dropped \(.*",
+                        node_log)
+    assert summary, "no summary in the node's log, see " + path
+    log("node: " + summary.group(0).replace("\x1b[0m", ""))
+    return tuple(int(summary.group(i)) for i in range(1, 6))
 
 
 def node_subscribed(master):
@@ -348,13 +358,11 @@ def main():
             launch.output_path
         with open(launch.output_path) as f:
             node_log = f.read()
-        summary = re.search(r"(\d+) scans received, .*? (\d+) added to the filter \((\d+) "
-                            r"processed\), (\d+) dropped \(.*", node_log)
-        assert summary, "no summary in the node's log, see " + launch.output_path
-        log("node: " + summary.group(0).replace("\x1b[0m", ""))
+        received, added, processed, odometry_only, dropped = node_summary(node_log,
+                                                                          launch.output_path)
         with observer.lock:
             log("~dropped_scans during the run: %s" % observer.dropped)
-        received, added, processed, dropped = (int(summary.group(i)) for i in range(1, 5))
+        assert odometry_only == 0, "the queue dropped scans"
 
         played = played_scan_stamps(args.bag, args.duration)
         node = read_tum(node_trajectory)

@@ -69,7 +69,8 @@ struct SlamBridge::Impl {
   Pose2D map_to_odom;
 };
 
-SlamBridge::SlamBridge(const std::vector<Parameter>& parameters) : impl_(std::make_unique<Impl>()) {
+SlamBridge::SlamBridge(const std::vector<Parameter>& parameters, const BridgeOptions& options)
+    : impl_(std::make_unique<Impl>()) {
   for (const Parameter& parameter : parameters) {
     config::SetParameter(impl_->parameters, parameter.name, parameter.value, parameter.origin);
   }
@@ -77,8 +78,9 @@ SlamBridge::SlamBridge(const std::vector<Parameter>& parameters) : impl_(std::ma
   impl_->settings = {node.base_frame,     node.map_frame,
                      node.odom_frame,     node.map_update_interval,
                      node.throttle_scans, node.transform_publish_period,
-                     node.tf_delay};
-  impl_->backend = apps::MakeBackend(impl_->parameters, /*spawn_workers=*/0);
+                     node.tf_delay,       node.scan_queue_size};
+  impl_->backend =
+      apps::MakeBackend(impl_->parameters, options.spawn_workers, options.worker_program);
   impl_->session =
       std::make_unique<filter::SlamSession>(impl_->parameters.slam, *impl_->backend.backend);
 }
@@ -133,6 +135,24 @@ StepReport SlamBridge::Add(const ScanInput& input, const LaserMount& mount,
   report.map_to_odom = impl_->map_to_odom;
   report.processed_scans = impl_->session->filter().processed_scans();
   return report;
+}
+
+StepReport SlamBridge::AddOdometry(double stamp, const Pose2D& odometry) {
+  const filter::StepOutcome outcome =
+      impl_->session->AddOdometry(stamp, {odometry.x, odometry.y, odometry.theta});
+  impl_->last_stamp = stamp;
+  StepReport report;
+  if (outcome.odometry_jump > 0.0) {
+    report.warnings.push_back(
+        filter::SlamSession::OdometryJumpWarning(outcome.odometry_jump, stamp));
+  }
+  report.map_to_odom = impl_->map_to_odom;
+  report.processed_scans = impl_->session->filter().processed_scans();
+  return report;
+}
+
+std::string SlamBridge::DistributedJson() const {
+  return impl_->backend.accounting ? impl_->backend.accounting().dump() : "{}";
 }
 
 std::uint64_t SlamBridge::frames() const { return impl_->session->frames(); }

@@ -51,6 +51,13 @@ struct NodeSettings {
   int throttle_scans = 1;
   double transform_publish_period = 0.0;
   double tf_delay = 0.0;
+  int scan_queue_size = 100;  // scans waiting for the filter before the oldest is dropped
+};
+
+// What the node sets besides the parameters SlamBridge shares with `dgmap run`.
+struct BridgeOptions {
+  int spawn_workers = 0;       // worker processes to start on 127.0.0.1 (as --spawn-workers)
+  std::string worker_program;  // the `dgmap` program they run; empty: $DGMAP_WORKER_PROGRAM
 };
 
 struct StepReport {
@@ -101,7 +108,7 @@ class SlamBridge {
   // Applies the parameters in order, by slam_gmapping's names (config::SetParameter), and creates
   // the matching back end. Throws std::runtime_error for an unknown name or a bad value, naming
   // the parameter and its origin.
-  explicit SlamBridge(const std::vector<Parameter>& parameters);
+  explicit SlamBridge(const std::vector<Parameter>& parameters, const BridgeOptions& options = {});
   ~SlamBridge();
   SlamBridge(const SlamBridge&) = delete;
   SlamBridge& operator=(const SlamBridge&) = delete;
@@ -116,9 +123,15 @@ class SlamBridge {
   // One scan with the odometry pose odom_frame → base_frame at its stamp. Scans must come in
   // stamp order (equal stamps are fine).
   StepReport Add(const ScanInput& scan, const LaserMount& mount, const Pose2D& odometry);
+  // A scan the queue dropped (the filter was busy): its odometry at its stamp still moves the
+  // particles, and it gets a pose in the trajectory, but it cannot update the filter.
+  StepReport AddOdometry(double stamp, const Pose2D& odometry);
 
   std::uint64_t frames() const;
   std::uint64_t processed_scans() const;
+  // Where the matching runs, traffic and worker loads (stats.json's "distributed"), as JSON text;
+  // "{}" in classical mode.
+  std::string DistributedJson() const;
 
   // The best trajectory and the processed scans so far (cheap: the scans are shared, not copied).
   std::shared_ptr<const MapSnapshot> TakeMapSnapshot() const;

@@ -301,5 +301,63 @@ TEST(SlamBridge, RearFacingLaserGivesTheSameTrajectory) {
   }
 }
 
+// A scan the node's queue dropped: its odometry goes to the filter as `dgmap run --realtime` gives
+// it (SlamSession::AddOdometry), so the trajectory file is the session's, byte for byte.
+TEST(SlamBridge, DroppedScansKeepTheirOdometryAsInDgmapRun) {
+  const std::vector<NodeFrame> tour = NodeTour(90);
+  SlamBridge bridge({{"particles", "8", "test"}});
+  config::Parameters parameters;
+  config::SetParameter(parameters, "particles", "8", "test");
+  filter::InProcessBackend backend;
+  filter::SlamSession session(parameters.slam, backend);
+  for (std::size_t i = 0; i < tour.size(); ++i) {
+    if (i % 4 == 2) {
+      const StepReport report = bridge.AddOdometry(tour[i].input.stamp, tour[i].odometry);
+      EXPECT_FALSE(report.processed);
+      session.AddOdometry(tour[i].frame.scan.stamp, tour[i].frame.odometry);
+    } else {
+      ASSERT_EQ(bridge.Add(tour[i].input, {}, tour[i].odometry).processed,
+                session.Add(tour[i].frame).processed);
+    }
+  }
+  EXPECT_EQ(bridge.frames(), tour.size());
+  TemporaryDirectory directory;
+  bridge.WriteTrajectory(directory.path() / "bridge.tum");
+  std::vector<io::StampedPose> expected;
+  for (const filter::StampedFramePose& pose : session.BestTrajectory())
+    expected.push_back({pose.stamp, pose.pose});
+  eval::WriteTum(directory.path() / "session.tum", expected);
+  EXPECT_EQ(ReadFile(directory.path() / "bridge.tum"), ReadFile(directory.path() / "session.tum"));
+}
+
+// ~spawn_workers: the bridge starts `dgmap worker` processes as `dgmap run --spawn-workers` does
+// and gives the same trajectory as the classical mode (same seed, same bits in every mode).
+TEST(SlamBridge, SpawnedWorkersGiveTheClassicalTrajectory) {
+  const std::filesystem::path dgmap = std::filesystem::path(DGMAP_BINARY_DIR) / "dgmap";
+  ASSERT_TRUE(std::filesystem::exists(dgmap)) << dgmap;
+  const std::vector<NodeFrame> tour = NodeTour(60);
+  SlamBridge classical({{"particles", "6", "test"}});
+  SlamBridge stateful({{"particles", "6", "test"}, {"mode", "stateful", "test"}},
+                      {.spawn_workers = 2, .worker_program = dgmap.string()});
+  for (const NodeFrame& frame : tour) {
+    classical.Add(frame.input, {}, frame.odometry);
+    stateful.Add(frame.input, {}, frame.odometry);
+  }
+  EXPECT_EQ(classical.DistributedJson(), "{}");
+  const std::string distributed = stateful.DistributedJson();
+  EXPECT_NE(distributed.find("\"spawned_worker_pids\":["), std::string::npos) << distributed;
+  TemporaryDirectory directory;
+  classical.WriteTrajectory(directory.path() / "classical.tum");
+  stateful.WriteTrajectory(directory.path() / "stateful.tum");
+  EXPECT_EQ(ReadFile(directory.path() / "classical.tum"),
+            ReadFile(directory.path() / "stateful.tum"));
+}
+
+TEST(SlamBridge, TheScanQueueSizeIsAParameterOfDgmapRunToo) {
+  const SlamBridge bridge({{"scan_queue_size", "7", "test"}});
+  EXPECT_EQ(bridge.settings().scan_queue_size, 7);
+  EXPECT_THROW(SlamBridge({{"scan_queue_size", "0", "test"}}), std::runtime_error);
+}
+
 }  // namespace
 }  // namespace dgmap::rosnode
