@@ -18,6 +18,7 @@ target_link_libraries(dgmap PRIVATE dgmap_run dgmap_app_libraries CLI11::CLI11 d
 # The libraries the commands use; each layer's CMakeLists adds itself with
 # target_link_libraries(dgmap_app_libraries INTERFACE <target>).
 set_target_properties(dgmap PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
+install(TARGETS dgmap RUNTIME DESTINATION bin)
 dgmap_test(run_test SOURCES run_pipeline_test.cc realtime_replay_test.cc LIBS dgmap_run)
 dgmap_test(run_command_test SOURCES run_command_test.cc LIBS nlohmann_json::nlohmann_json)
 add_dependencies(run_command_test dgmap)
@@ -35,3 +36,10 @@ add_dependencies(corridor_accuracy_test dgmap)
 
 dgmap_test(stop_signals_test SOURCES stop_signals_test.cc LIBS dgmap_run)
 add_dependencies(stop_signals_test dgmap)
+
+# scripts/team (the emulated robot team: CPU cgroups, network namespaces, shaped links) on this
+# machine; skipped (77) without root, CPU cgroups or network namespaces.
+add_test(NAME team_test
+  COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/scripts/team_test --build ${PROJECT_BINARY_DIR})
+set_tests_properties(team_test PROPERTIES
+  ENVIRONMENT "DGMAP_DATASETS=${DGMAP_DATASETS_DIR}" TIMEOUT 600 SKIP_RETURN_CODE 77)
