@@ -87,13 +87,19 @@ target_link_libraries(dgmap_node PRIVATE
 #   ROS_PACKAGE_PATH=BUILD/ros_package:/usr/share roslaunch dgmap slam_gmapping.launch
 set(DGMAP_ROS_PACKAGE_DIR ${PROJECT_BINARY_DIR}/ros_package/dgmap)
 configure_file(package.xml ${DGMAP_ROS_PACKAGE_DIR}/package.xml COPYONLY)
-configure_file(launch/slam_gmapping.launch ${DGMAP_ROS_PACKAGE_DIR}/launch/slam_gmapping.launch
-  COPYONLY)
+foreach(launch slam_gmapping main_robot helper_robot)
+  configure_file(launch/${launch}.launch ${DGMAP_ROS_PACKAGE_DIR}/launch/${launch}.launch COPYONLY)
+endforeach()
 file(CREATE_LINK ${PROJECT_BINARY_DIR}/dgmap_node ${DGMAP_ROS_PACKAGE_DIR}/dgmap_node SYMBOLIC)
+# helper_robot.launch runs `dgmap worker`; main_robot.launch's spawn_workers runs it too.
+file(CREATE_LINK ${PROJECT_BINARY_DIR}/dgmap ${DGMAP_ROS_PACKAGE_DIR}/dgmap SYMBOLIC)
 
 # Installed the way Debian's ROS packages are (node in lib/<package>, package.xml and launch files
 # in share/<package>), so that with the prefix /usr `roslaunch dgmap slam_gmapping.launch` works.
 install(TARGETS dgmap_node RUNTIME DESTINATION lib/dgmap)
+# `dgmap` (installed in bin) beside the node too, for roslaunch (helper_robot.launch) and
+# ~spawn_workers.
+install(CODE "file(CREATE_LINK ../../bin/dgmap \$ENV{DESTDIR}\${CMAKE_INSTALL_PREFIX}/lib/dgmap/dgmap SYMBOLIC)")
 install(FILES package.xml DESTINATION share/dgmap)
 install(DIRECTORY launch DESTINATION share/dgmap)
 
@@ -105,4 +111,15 @@ add_test(NAME ros_node_test
 set_tests_properties(ros_node_test PROPERTIES
   ENVIRONMENT "DGMAP_DATASETS=${DGMAP_DATASETS_DIR}"
   TIMEOUT 300
+  SKIP_RETURN_CODE 77)
+
+# A weak main robot (a CPU cgroup) in real time: classical against Stateful with two spawned
+# helpers; skipped (77) without root or CPU cgroups.
+add_test(NAME ros_node_realtime_test
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/node_test.py --case realtime
+    --dgmap $<TARGET_FILE:dgmap> --node $<TARGET_FILE:dgmap_node>
+    --package-path ${PROJECT_BINARY_DIR}/ros_package)
+set_tests_properties(ros_node_realtime_test PROPERTIES
+  ENVIRONMENT "DGMAP_DATASETS=${DGMAP_DATASETS_DIR}"
+  TIMEOUT 600
   SKIP_RETURN_CODE 77)

@@ -606,6 +606,8 @@ int main(int argc, char** argv) {
   spinner.start();
   while (!stop_requested && ros::ok()) std::this_thread::sleep_for(std::chrono::milliseconds(20));
   const bool ok = node.Finish();
+  // The final counts (~dropped_scans) were just published: give them time to reach subscribers.
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
   spinner.stop();
   ros::shutdown();
   return ok ? 0 : 1;

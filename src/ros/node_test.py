@@ -36,6 +36,7 @@ POSITION_TOLERANCE = 1e-4  # metres
 ANGLE_TOLERANCE = 1e-5  # radians
 # Scans at the end of the played window whose odometry lies after it cannot be interpolated.
 MAX_END_DROPS = 2
+SKIP = 77  # ctest's SKIP_RETURN_CODE
 
 
 def log(message):
@@ -113,11 +114,12 @@ def angle_difference(a, b):
     return (a - b + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def launch_parameters(env, directory):
+def launch_parameters(env, directory, launch_file="slam_gmapping.launch", launch_args=()):
     """The node's private parameters as the launch file sets them (roslaunch --dump-params),
     written as a `dgmap run --config` file, so that both runs use the same parameters."""
     import yaml
-    dump = subprocess.run(["roslaunch", "--dump-params", "dgmap", "slam_gmapping.launch"],
+    where = [launch_file] if os.path.isabs(launch_file) else ["dgmap", launch_file]
+    dump = subprocess.run(["roslaunch", "--dump-params"] + where + list(launch_args),
                           env=env, check=True, capture_output=True, text=True).stdout
     node_only = {"trajectory_file", "tf_timeout", "spawn_workers", "worker_program"}
     parameters = {}
@@ -194,10 +196,12 @@ class Observer:
 
 def node_summary(node_log, path):
     """(received, added, processed, odometry only, dropped) from the node's final summary."""
-    summary = re.search(r"(\d+) scans received, .*? (\d+) added to the filter \((\d+) "
-                        r"processed, (\d+) dropped ones as odometry only\), (\d+) dropped \(.*",
-                        node_log)
-    assert summary, "no summary in the node's log, see " + path
+    # The last one: every warning about a drop carries the running totals too.
+    summaries = list(re.finditer(r"(\d+) scans received, .*? (\d+) added to the filter \((\d+) "
+                                 r"processed, (\d+) dropped ones as odometry only\), (\d+) "
+                                 r"dropped \(.*", node_log))
+    assert summaries, "no summary in the node's log, see " + path
+    summary = summaries[-1]
     log("node: " + summary.group(0).replace("\x1b[0m", ""))
     return tuple(int(summary.group(i)) for i in range(1, 6))
 
@@ -283,6 +287,9 @@ def main():
     parser.add_argument("--duration", type=float, default=300.0, help="bag seconds to play")
     parser.add_argument("--rate", type=float, default=4.0, help="rosbag play -r")
     parser.add_argument("--keep", action="store_true", help="keep the temporary directory")
+    parser.add_argument("--case", choices=("basic", "realtime"), default="basic",
+                        help="basic: the node against dgmap run; realtime: classical against Stateful "
+                             "with two spawned helpers on weak robots (needs root and CPU cgroups)")
     args = parser.parse_args()
     for path in (args.dgmap, args.node, args.bag):
         if not os.path.exists(path):
@@ -307,88 +314,26 @@ def main():
                                            "ROS_PACKAGE_PATH")})
     os.environ.pop("ROS_HOSTNAME", None)
     processes = Processes(env, directory)
-    node_trajectory = os.path.join(directory, "node.tum")
-    launch = None
     ok = False
+    skipped = False
     try:
         import rosgraph
-        import rospy
-        from nav_msgs.srv import GetMap
 
         processes.start("roscore", ["roscore", "-p", str(port)])
         master = rosgraph.Master("/dgmap_node_test")
         wait_for("roscore", lambda: _master_up(master), 30.0)
         master.setParam("/use_sim_time", True)
 
-        parameters_file, parameters = launch_parameters(env, directory)
-        launch = processes.start("roslaunch", [
-            "roslaunch", "dgmap", "slam_gmapping.launch", "trajectory_file:=" + node_trajectory])
-        rospy.init_node("dgmap_node_test", anonymous=True, disable_signals=True)
-        observer = Observer()
-        # The bag's /tf_static is not latched: the node must listen before the bag starts.
-        wait_for("the node to subscribe to /scan, /tf and /tf_static",
-                 lambda: launch.poll() is None and node_subscribed(master) or _died(launch), 60.0)
-        assert launch.poll() is None, "roslaunch exited early, see " + launch.output_path
-
-        play_started = time.monotonic()
-        player = processes.start("rosbag_play", [
-            "rosbag", "play", "--clock", "-q", "--wait-for-subscribers", "-d", "0.5",
-            "-r", str(args.rate), "-u", str(args.duration), args.bag,
-            "--topics", "/scan", "/tf", "/tf_static"])
-        player.wait(timeout=args.duration / args.rate + 120.0)
-        assert player.returncode == 0, "rosbag play failed, see " + player.output_path
-        log("rosbag play: %.1f s of bag in %.1f s" % (args.duration,
-                                                      time.monotonic() - play_started))
-        # The node may still be working through queued scans; the map of the last snapshot
-        # and the last broadcasts arrive shortly after.
-        time.sleep(2.0)
-        rospy.wait_for_service("/dynamic_map", timeout=10.0)
-        dynamic_map = rospy.ServiceProxy("/dynamic_map", GetMap)()
-        check_map(observer, dynamic_map)
-        check_transform(observer, parameters.get("tf_delay", 0.05))
-        with observer.lock:
-            entropy = list(observer.entropy)
-        log("~entropy: %d values, last %.3f" % (len(entropy), entropy[-1] if entropy else -1))
-        assert entropy, "no ~entropy published"
-        bound = math.log(parameters.get("particles", 30)) + 1e-9
-        assert all(0.0 <= e <= bound for e in entropy), "entropy outside [0, log N]"
-
-        Processes.stop(launch, grace=60.0)
-        assert os.path.exists(node_trajectory), "the node wrote no trajectory, see " + \
-            launch.output_path
-        with open(launch.output_path) as f:
-            node_log = f.read()
-        received, added, processed, odometry_only, dropped = node_summary(node_log,
-                                                                          launch.output_path)
-        with observer.lock:
-            log("~dropped_scans during the run: %s" % observer.dropped)
-        assert odometry_only == 0, "the queue dropped scans"
-
-        played = played_scan_stamps(args.bag, args.duration)
-        node = read_tum(node_trajectory)
-        log("bag window: %d scans played; the node added %d (%d processed), dropped %d"
-            % (len(played), added, processed, dropped))
-        assert received == len(played), "the node received %d of %d scans" % (received,
-                                                                               len(played))
-        assert len(node) == added and added + dropped == received, "drops not accounted for"
-        assert dropped <= MAX_END_DROPS, "the node dropped %d scans" % dropped
-        # The node's scans must be the first ones of the window: drops only at its end.
-        for i, pose in enumerate(node):
-            assert abs(pose[0] - played[i]) <= 1.5e-6, "pose %d is not scan %d" % (i, i)
-
-        run_directory = os.path.join(directory, "run")
-        run_started = time.monotonic()
-        subprocess.run([args.dgmap, "run", args.bag, "--out", run_directory, "--odom-from-tf",
-                        "--config", parameters_file, "--max-scans", str(len(node)), "--quiet"],
-                       env=env, check=True)
-        log("dgmap run --max-scans %d: %.1f s" % (len(node), time.monotonic() - run_started))
-        run = read_tum(os.path.join(run_directory, "trajectory.tum"))
-        position, angle, index = compare_trajectories(node, run)
-        log("node vs dgmap run over %d poses: max position difference %.3g m (pose %d), "
-            "max angle difference %.3g rad" % (len(node), position, index, angle))
-        assert position <= POSITION_TOLERANCE and angle <= ANGLE_TOLERANCE, \
-            "trajectories differ beyond %g m / %g rad" % (POSITION_TOLERANCE, ANGLE_TOLERANCE)
-        ok = True
+        if args.case == "realtime":
+            try:
+                ok = realtime_case(args, env, directory, processes, master)
+            except Skip as reason:
+                log("skipped: %s" % reason)
+                skipped = True
+                ok = True
+        else:
+            basic_case(args, env, directory, processes, master)
+            ok = True
     finally:
         try:
             import rospy
@@ -402,7 +347,278 @@ def main():
         if ok and not args.keep:
             import shutil
             shutil.rmtree(directory, ignore_errors=True)
-    return 0 if ok else 1
+    return (SKIP if skipped else 0) if ok else 1
+
+
+def basic_case(args, env, directory, processes, master):
+    """The node against `dgmap run` on the same scans, and its topics, service and tf."""
+    import rospy
+    from nav_msgs.srv import GetMap
+    node_trajectory = os.path.join(directory, "node.tum")
+    parameters_file, parameters = launch_parameters(env, directory)
+    launch = processes.start("roslaunch", [
+        "roslaunch", "dgmap", "slam_gmapping.launch", "trajectory_file:=" + node_trajectory])
+    rospy.init_node("dgmap_node_test", anonymous=True, disable_signals=True)
+    observer = Observer()
+    # The bag's /tf_static is not latched: the node must listen before the bag starts.
+    wait_for("the node to subscribe to /scan, /tf and /tf_static",
+             lambda: launch.poll() is None and node_subscribed(master) or _died(launch), 60.0)
+    assert launch.poll() is None, "roslaunch exited early, see " + launch.output_path
+
+    play_started = time.monotonic()
+    player = processes.start("rosbag_play", [
+        "rosbag", "play", "--clock", "-q", "--wait-for-subscribers", "-d", "0.5",
+        "-r", str(args.rate), "-u", str(args.duration), args.bag,
+        "--topics", "/scan", "/tf", "/tf_static"])
+    player.wait(timeout=args.duration / args.rate + 120.0)
+    assert player.returncode == 0, "rosbag play failed, see " + player.output_path
+    log("rosbag play: %.1f s of bag in %.1f s" % (args.duration,
+                                                  time.monotonic() - play_started))
+    # The node may still be working through queued scans; the map of the last snapshot
+    # and the last broadcasts arrive shortly after.
+    time.sleep(2.0)
+    rospy.wait_for_service("/dynamic_map", timeout=10.0)
+    dynamic_map = rospy.ServiceProxy("/dynamic_map", GetMap)()
+    check_map(observer, dynamic_map)
+    check_transform(observer, parameters.get("tf_delay", 0.05))
+    with observer.lock:
+        entropy = list(observer.entropy)
+    log("~entropy: %d values, last %.3f" % (len(entropy), entropy[-1] if entropy else -1))
+    assert entropy, "no ~entropy published"
+    bound = math.log(parameters.get("particles", 30)) + 1e-9
+    assert all(0.0 <= e <= bound for e in entropy), "entropy outside [0, log N]"
+
+    Processes.stop(launch, grace=60.0)
+    assert os.path.exists(node_trajectory), "the node wrote no trajectory, see " + \
+        launch.output_path
+    with open(launch.output_path) as f:
+        node_log = f.read()
+    received, added, processed, odometry_only, dropped = node_summary(node_log,
+                                                                      launch.output_path)
+    with observer.lock:
+        log("~dropped_scans during the run: %s" % observer.dropped)
+    assert odometry_only == 0, "the queue dropped scans"
+
+    played = played_scan_stamps(args.bag, args.duration)
+    node = read_tum(node_trajectory)
+    log("bag window: %d scans played; the node added %d (%d processed), dropped %d"
+        % (len(played), added, processed, dropped))
+    assert received == len(played), "the node received %d of %d scans" % (received,
+                                                                           len(played))
+    assert len(node) == added and added + dropped == received, "drops not accounted for"
+    assert dropped <= MAX_END_DROPS, "the node dropped %d scans" % dropped
+    # The node's scans must be the first ones of the window: drops only at its end.
+    for i, pose in enumerate(node):
+        assert abs(pose[0] - played[i]) <= 1.5e-6, "pose %d is not scan %d" % (i, i)
+
+    run_directory = os.path.join(directory, "run")
+    run_started = time.monotonic()
+    subprocess.run([args.dgmap, "run", args.bag, "--out", run_directory, "--odom-from-tf",
+                    "--config", parameters_file, "--max-scans", str(len(node)), "--quiet"],
+                   env=env, check=True)
+    log("dgmap run --max-scans %d: %.1f s" % (len(node), time.monotonic() - run_started))
+    run = read_tum(os.path.join(run_directory, "trajectory.tum"))
+    position, angle, index = compare_trajectories(node, run)
+    log("node vs dgmap run over %d poses: max position difference %.3g m (pose %d), "
+        "max angle difference %.3g rad" % (len(node), position, index, angle))
+    assert position <= POSITION_TOLERANCE and angle <= ANGLE_TOLERANCE, \
+        "trajectories differ beyond %g m / %g rad" % (POSITION_TOLERANCE, ANGLE_TOLERANCE)
+
+    # A helper robot: `dgmap worker` under roslaunch (which appends __name:= and __log:=), on
+    # CURVE links with its own key and a main robot's public key allowed.
+    keys = os.path.join(directory, "keys")
+    os.makedirs(os.path.join(keys, "mains"))
+    subprocess.run([args.dgmap, "keygen", os.path.join(keys, "helper")], env=env, check=True,
+                   stdout=subprocess.DEVNULL)
+    subprocess.run([args.dgmap, "keygen", os.path.join(keys, "mains", "main")], env=env,
+                   check=True, stdout=subprocess.DEVNULL)
+    endpoint = "tcp://127.0.0.1:%d" % free_port()
+    helper = processes.start("helper_robot", ["roslaunch", "dgmap", "helper_robot.launch",
+                                              "endpoint:=" + endpoint,
+                                              "secret_key:=" + os.path.join(keys, "helper.key"),
+                                              "allow_keys:=" + os.path.join(keys, "mains")])
+    wait_for("the helper to listen", lambda: "listening on " + endpoint in open(
+        helper.output_path).read() or _died(helper), 60.0)
+    assert helper.poll() is None, "helper_robot.launch failed, see " + helper.output_path
+    Processes.stop(helper, grace=30.0)
+    log("helper_robot.launch: a worker listened on %s and stopped on SIGINT (exit %s)"
+        % (endpoint, helper.returncode))
+
+
+class Skip(Exception):
+    """The case cannot run on this machine (the reason is the message)."""
+
+
+# The real-time case: a weak main robot (a CPU quota) that cannot keep up with the bag in real
+# time alone, and the same robot with two helpers.
+MAIN_QUOTA = 0.15    # cores of the main robot (roslaunch and dgmap_node)
+HELPER_QUOTA = 0.8   # cores of each spawned helper (the two share one cgroup of 1.6 cores)
+# The rate is chosen so that the classical node's scan matching needs this many times the time
+# it has: it keeps a third of the updates; the Stateful node, with about four times the CPU,
+# keeps up or nearly. Measured on this machine right before, so a faster matcher or a loaded
+# machine changes the rate, not the outcome.
+CLASSICAL_LOAD = 2.0
+# Enough work per second of log that the rate stays moderate: at slam_gmapping's update distances
+# the window holds 93 updates, and the rate would be ~40 x, where ROS's own traffic (tf, scans)
+# takes much of a weak robot's CPU.
+REALTIME_PARTICLES = 90
+REALTIME_LINEAR_UPDATE = 1.0
+REALTIME_ANGULAR_UPDATE = 0.5
+
+
+def load_team_module():
+    import importlib.machinery
+    import importlib.util
+    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "scripts", "team")
+    loader = importlib.machinery.SourceFileLoader("dgteam", path)
+    spec = importlib.util.spec_from_loader("dgteam", loader)
+    module = importlib.util.module_from_spec(spec)
+    loader.exec_module(module)
+    return module
+
+
+def relations_error(dgmap, trajectory, relations, env):
+    """(mean translational error in m, relations used) of a trajectory (dgmap eval)."""
+    import json
+    result = subprocess.run([dgmap, "eval", trajectory, relations, "--json"], env=env, check=True,
+                            capture_output=True, text=True)
+    evaluation = json.loads(result.stdout)
+    return evaluation["trans_abs"]["mean"], evaluation["used"]
+
+
+def realtime_case(args, env, directory, processes, master):
+    """Classical and Stateful with two spawned helpers, each played the bag at a rate at which
+    the classical node drops scans: the distributed node must drop fewer (on ~dropped_scans) and
+    its trajectory's relations error must be lower."""
+    import rospy
+    team = load_team_module()
+    if os.geteuid() != 0:
+        raise Skip("needs root for the CPU cgroups of the emulated robots")
+    try:
+        controller = team.CpuController()
+    except team.TeamError as error:
+        raise Skip(str(error))
+    relations = os.path.join(os.path.dirname(args.bag), "intel.relations")
+    if not os.path.exists(relations):
+        raise Skip("no relations file beside the bag: " + relations)
+    tag = team.base36(os.getpid())
+    cgroups = []
+    try:
+        main_cgroup = team.RobotCgroup(controller, "dgteam-%s-rosmain" % tag, MAIN_QUOTA, 10000,
+                                       "normal")
+        cgroups.append(main_cgroup)
+        helpers_cgroup = team.RobotCgroup(controller, "dgteam-%s-roshelpers" % tag,
+                                          2 * HELPER_QUOTA, 10000, "normal")
+        cgroups.append(helpers_cgroup)
+        # The spawned workers run this, which puts them into the helpers' cgroup.
+        worker_program = os.path.join(directory, "helper_robot.sh")
+        with open(worker_program, "w") as f:
+            f.write("#!/bin/sh\n")
+            for cgroup_directory in helpers_cgroup.directories:
+                f.write('echo $$ > "%s" || exit 1\n' % os.path.join(str(cgroup_directory),
+                                                                    "cgroup.procs"))
+            f.write('exec "%s" "$@"\n' % os.path.abspath(args.dgmap))
+        os.chmod(worker_program, 0o755)
+        master.setParam("/slam_gmapping/worker_program", worker_program)
+
+        # main_robot.launch with the case's update distances.
+        launch_file = os.path.join(directory, "realtime.launch")
+        arguments = ["mode", "local_workers", "spawn_workers", "particles", "trajectory_file"]
+        with open(launch_file, "w") as f:
+            f.write("<launch>\n")
+            for name in arguments:
+                f.write('  <arg name="%s" default=""/>\n' % name)
+            f.write('  <include file="$(find dgmap)/launch/main_robot.launch">\n')
+            for name in arguments:
+                f.write('    <arg name="%s" value="$(arg %s)"/>\n' % (name, name))
+            f.write('  </include>\n')
+            f.write('  <param name="slam_gmapping/linearUpdate" value="%g"/>\n'
+                    % REALTIME_LINEAR_UPDATE)
+            f.write('  <param name="slam_gmapping/angularUpdate" value="%g"/>\n'
+                    % REALTIME_ANGULAR_UPDATE)
+            f.write("</launch>\n")
+
+        # 1. How long the classical robot takes for the window's scans, offline.
+        played = played_scan_stamps(args.bag, args.duration)
+        particles = "particles:=%d" % REALTIME_PARTICLES
+        classical_args = ["mode:=classical", "local_workers:=0", "spawn_workers:=0", particles]
+        parameters_file, _ = launch_parameters(env, directory, launch_file, classical_args)
+        calibration = os.path.join(directory, "calibration")
+        subprocess.run(main_cgroup.join_command() + [
+            args.dgmap, "run", args.bag, "--out", calibration, "--odom-from-tf", "--config",
+            parameters_file, "--max-scans", str(len(played)), "--quiet"], env=env, check=True)
+        import json
+        with open(os.path.join(calibration, "stats.json")) as f:
+            offline = json.load(f)
+        busy = offline["time"]["slam_seconds"]
+        rate = round(min(80.0, max(2.0, CLASSICAL_LOAD * args.duration / busy)), 2)
+        offline_error, _ = relations_error(args.dgmap, os.path.join(calibration, "trajectory.tum"),
+                                           relations, env)
+        log("offline on the main robot (%.2f cores): %d scans, %d processed in %.1f s of SLAM; "
+            "error %.4f m; playing at %g x" % (MAIN_QUOTA, len(played),
+                                              offline["scans_processed"], busy, offline_error,
+                                              rate))
+
+        rospy.init_node("dgmap_node_test", anonymous=True, disable_signals=True)
+        observer = Observer()
+        results = {}
+        for label, launch_args in (
+                ("classical", classical_args),
+                ("stateful", ["mode:=stateful", "local_workers:=0", "spawn_workers:=2",
+                              particles])):
+            trajectory = os.path.join(directory, label + ".tum")
+            with observer.lock:
+                observer.dropped = None
+            launch = processes.start("roslaunch_" + label, main_cgroup.join_command() + [
+                "roslaunch", launch_file, "trajectory_file:=" + trajectory] + launch_args)
+            wait_for("the %s node to subscribe" % label,
+                     lambda: launch.poll() is None and node_subscribed(master) or _died(launch),
+                     60.0)
+            assert launch.poll() is None, "roslaunch exited early, see " + launch.output_path
+            play_started = time.monotonic()
+            player = processes.start("rosbag_play_" + label, [
+                "rosbag", "play", "--clock", "-q", "--wait-for-subscribers", "-d", "0.5",
+                "-r", str(rate), "-u", str(args.duration), args.bag,
+                "--topics", "/scan", "/tf", "/tf_static"])
+            player.wait(timeout=args.duration / rate + 120.0)
+            assert player.returncode == 0, "rosbag play failed, see " + player.output_path
+            played_seconds = time.monotonic() - play_started
+            time.sleep(1.0)
+            Processes.stop(launch, grace=60.0)
+            wait_for("the %s node to go" % label, lambda: not node_subscribed(master), 30.0)
+            with open(launch.output_path) as f:
+                node_log = f.read()
+            received, added, processed, odometry_only, dropped = node_summary(
+                node_log, launch.output_path)
+            with observer.lock:
+                published = observer.dropped
+            error, used = relations_error(args.dgmap, trajectory, relations, env)
+            helper_cpu = helpers_cgroup.usage_seconds()
+            results[label] = {"dropped": dropped, "published": published, "processed": processed,
+                              "error": error}
+            log("%s: played in %.1f s; %d scans received, %d processed, %d dropped (~dropped_scans "
+                "%s), %d added as odometry only; relations error %.4f m over %d relations; "
+                "helpers' CPU so far %.1f s" % (label, played_seconds, received, processed, dropped,
+                                               published, odometry_only, error, used,
+                                               helper_cpu or 0.0))
+            assert received == len(played), "the node received %d of %d scans" % (received,
+                                                                                   len(played))
+            assert published == dropped, "~dropped_scans says %s, the log %d" % (published,
+                                                                                 dropped)
+        classical, stateful = results["classical"], results["stateful"]
+        log("classical drops %d scans, error %.4f m; Stateful with two helpers drops %d, error "
+            "%.4f m (offline, every scan: %.4f m)" % (classical["dropped"], classical["error"],
+                                                      stateful["dropped"], stateful["error"],
+                                                      offline_error))
+        # The rate is chosen for it: a classical node that keeps up would make the case moot.
+        assert classical["dropped"] > 0.3 * len(played), \
+            "classical dropped only %d of %d scans at %g x" % (classical["dropped"], len(played), rate)
+        assert stateful["dropped"] < classical["dropped"], "Stateful did not drop fewer scans"
+        assert stateful["error"] < classical["error"], "Stateful's error is not lower"
+        return True
+    finally:
+        for cgroup in reversed(cgroups):
+            cgroup.remove()
 
 
 def _master_up(master):

@@ -6,7 +6,8 @@
      README-ros.md). Run: roslaunch dgmap slam_gmapping.launch [scan_topic:=base_scan] -->
 <launch>
   <arg name="scan_topic" default="scan"/>
-  <!-- Ours: where the per-particle matching runs (classical: in this process). -->
+  <!-- Ours: where the per-particle matching runs (classical: in this process); as dgmap run's
+       mode, workers, local_workers, spawn_workers and split (README.md, main_robot.launch). -->
   <arg name="mode" default="classical"/>
   <arg name="workers" default=""/>
   <arg name="local_workers" default="0"/>
@@ -14,7 +15,12 @@
        robot's NAME.key from `dgmap keygen NAME`, or insecure:=true for plaintext. -->
   <arg name="secret_key" default=""/>
   <arg name="insecure" default="false"/>
+  <arg name="spawn_workers" default="0"/>
+  <arg name="split" default="auto"/>
+  <arg name="particles" default="30"/>
   <arg name="seed" default="0"/>
+  <!-- Ours: scans waiting for the filter before the oldest is dropped (its odometry is kept). -->
+  <arg name="scan_queue_size" default="100"/>
   <!-- Ours: write the final trajectory (TUM, one pose per scan) here at shutdown; "" = don't. -->
   <arg name="trajectory_file" default=""/>
 
@@ -55,7 +61,7 @@
     <param name="angularUpdate" value="0.5"/>
     <param name="temporalUpdate" value="-1.0"/>
     <param name="resampleThreshold" value="0.5"/>
-    <param name="particles" value="30"/>
+    <param name="particles" value="$(arg particles)"/>
 
     <!-- The map: delta is the cell size; the grid grows as needed, xmin… only say where it
          starts. -->
@@ -78,6 +84,9 @@
     <param name="local_workers" value="$(arg local_workers)"/>
     <param name="secret_key" value="$(arg secret_key)"/>
     <param name="insecure" value="$(arg insecure)"/>
+    <param name="spawn_workers" value="$(arg spawn_workers)"/>
+    <param name="split" value="$(arg split)"/>
+    <param name="scan_queue_size" value="$(arg scan_queue_size)"/>
     <param name="seed" value="$(arg seed)"/>
     <param name="trajectory_file" value="$(arg trajectory_file)"/>
   </node>
