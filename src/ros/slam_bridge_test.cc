@@ -336,7 +336,7 @@ TEST(SlamBridge, SpawnedWorkersGiveTheClassicalTrajectory) {
   const std::filesystem::path dgmap = std::filesystem::path(DGMAP_BINARY_DIR) / "dgmap";
   ASSERT_TRUE(std::filesystem::exists(dgmap)) << dgmap;
   const std::vector<NodeFrame> tour = NodeTour(60);
-  SlamBridge classical({{"particles", "6", "test"}});
+  SlamBridge classical({{"particles", "6", "test"}, {"mode", "classical", "test"}});
   SlamBridge stateful({{"particles", "6", "test"}, {"mode", "stateful", "test"}},
                       {.spawn_workers = 2, .worker_program = dgmap.string()});
   for (const NodeFrame& frame : tour) {
