@@ -16,6 +16,7 @@ import argparse
 import math
 import os
 import re
+import shutil
 import signal
 import socket
 import subprocess
@@ -428,10 +429,10 @@ def basic_case(args, env, directory, processes, master):
     # CURVE links with its own key and a main robot's public key allowed.
     keys = os.path.join(directory, "keys")
     os.makedirs(os.path.join(keys, "mains"))
-    subprocess.run([args.dgmap, "keygen", os.path.join(keys, "helper")], env=env, check=True,
-                   stdout=subprocess.DEVNULL)
-    subprocess.run([args.dgmap, "keygen", os.path.join(keys, "mains", "main")], env=env,
-                   check=True, stdout=subprocess.DEVNULL)
+    for name in ("helper", "main"):
+        subprocess.run([args.dgmap, "keygen", os.path.join(keys, name)], env=env, check=True,
+                       stdout=subprocess.DEVNULL)
+    shutil.copy(os.path.join(keys, "main.pub"), os.path.join(keys, "mains"))
     endpoint = "tcp://127.0.0.1:%d" % free_port()
     helper = processes.start("helper_robot", ["roslaunch", "dgmap", "helper_robot.launch",
                                               "endpoint:=" + endpoint,
