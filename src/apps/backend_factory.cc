@@ -1,5 +1,7 @@
 #include "apps/backend_factory.h"
 
+#include <malloc.h>
+
 #include <cstdlib>
 #include <optional>
 
@@ -95,6 +97,10 @@ BackendHandle MakeBackend(const config::Parameters& parameters, int spawn_worker
     if (distributed.mode == config::Mode::kClassical) {
       handle.backend = std::make_unique<filter::InProcessBackend>();
     } else {
+      // One malloc arena for the process: the matching threads allocate little (patches come
+      // from one pool), and a second thread's own arena added 2.6 MB to the peak (Intel, N = 30:
+      // 93.3 MB, 90.7 MB with one arena, the same time within noise and the same bits).
+      mallopt(M_ARENA_MAX, 1);
       auto backend = std::make_unique<transport::ThreadsBackend>(distributed.local_workers);
       const int threads = backend->threads();
       handle.accounting = [threads] {
