@@ -126,20 +126,44 @@ TEST(LaserOdometry, KeepsTheWheelsAlongAFeaturelessCorridorAndTheLaserAcrossIt) 
   EXPECT_GT(along[0][0], 5.0 * across[1][1]);
 }
 
-TEST(SlamSession, LaserOdometryGivesTheSameBitsTwice) {
-  const Drive drive = MakeDrive(testing::Room(), {-1.0, -0.5, 0.0}, {0.1, 0.0, 2.0 * std::numbers::pi / 60.0},
-                                120, 0.10, 0.05);
+// A drive around the room, and the session's options with laser odometry, for the two tests below.
+Drive RoomDrive() {
+  return MakeDrive(testing::Room(), {-1.0, -0.5, 0.0}, {0.1, 0.0, 2.0 * std::numbers::pi / 60.0},
+                   120, 0.10, 0.05);
+}
+
+SlamOptions LaserOdometryOptions() {
   SlamOptions options;
   options.filter.particles = 6;
   options.grid = {.delta = 0.05};
   options.laser_odometry.enabled = true;
+  return options;
+}
+
+// The best trajectory of two sessions fed the same drive; a frame for which `dropped` holds reaches
+// the session as odometry only (its scan dropped).
+std::vector<std::vector<StampedFramePose>> TwoRuns(const SlamOptions& options, const Drive& drive,
+                                                   bool (*dropped)(std::size_t frame)) {
   std::vector<std::vector<StampedFramePose>> runs;
   for (int run = 0; run < 2; ++run) {
     InProcessBackend backend;
     SlamSession session(options, backend);
-    for (const geometry::SensorFrame& frame : drive.frames) session.Add(frame);
+    for (std::size_t i = 0; i < drive.frames.size(); ++i) {
+      const geometry::SensorFrame& frame = drive.frames[i];
+      if (dropped(i)) {
+        session.AddOdometry(frame.scan.stamp, frame.odometry);
+      } else {
+        session.Add(frame);
+      }
+    }
     runs.push_back(session.BestTrajectory());
   }
+  return runs;
+}
+
+TEST(SlamSession, LaserOdometryGivesTheSameBitsTwice) {
+  const Drive drive = RoomDrive();
+  const auto runs = TwoRuns(LaserOdometryOptions(), drive, [](std::size_t) { return false; });
   ASSERT_EQ(runs[0].size(), runs[1].size());
   double worst = 0.0;
   for (std::size_t i = 0; i < runs[0].size(); ++i) {
@@ -153,27 +177,10 @@ TEST(SlamSession, LaserOdometryGivesTheSameBitsTwice) {
 // the session with laser odometry and matched poses between updates is still the same bits twice
 // and still holds the heading.
 TEST(SlamSession, LaserOdometryWithDroppedScansGivesTheSameBitsTwice) {
-  const Drive drive = MakeDrive(testing::Room(), {-1.0, -0.5, 0.0}, {0.1, 0.0, 2.0 * std::numbers::pi / 60.0},
-                                120, 0.10, 0.05);
-  SlamOptions options;
-  options.filter.particles = 6;
-  options.grid = {.delta = 0.05};
-  options.laser_odometry.enabled = true;
+  const Drive drive = RoomDrive();
+  SlamOptions options = LaserOdometryOptions();
   options.trajectory.between_updates = BetweenUpdates::kMatched;
-  std::vector<std::vector<StampedFramePose>> runs;
-  for (int run = 0; run < 2; ++run) {
-    InProcessBackend backend;
-    SlamSession session(options, backend);
-    for (std::size_t i = 0; i < drive.frames.size(); ++i) {
-      const geometry::SensorFrame& frame = drive.frames[i];
-      if (i < 2 || i % 5 == 0) {
-        session.AddOdometry(frame.scan.stamp, frame.odometry);
-      } else {
-        session.Add(frame);
-      }
-    }
-    runs.push_back(session.BestTrajectory());
-  }
+  const auto runs = TwoRuns(options, drive, [](std::size_t i) { return i < 2 || i % 5 == 0; });
   ASSERT_EQ(runs[0].size(), drive.frames.size());
   ASSERT_EQ(runs[0].size(), runs[1].size());
   double worst = 0.0;
