@@ -3,6 +3,9 @@
 #define HWY_TARGET_INCLUDE "matching/beam_kernel.cc"
 #include <hwy/foreach_target.h>  // before highway.h
 #include <hwy/highway.h>
+#if HWY_ARCH_X86
+#include <cpuid.h>
+#endif
 
 #include <bit>
 #include <cstdint>
@@ -314,15 +317,22 @@ struct Choice {
   const char* name;
 };
 
+#if HWY_ARCH_X86
+// CPUID leaf 1, ECX bit 29 (Clang 14's __builtin_cpu_supports has no "f16c": the fuzz build).
+bool HasF16c() {
+  unsigned eax = 0, ebx = 0, ecx = 0, edx = 0;
+  return __get_cpuid(1, &eax, &ebx, &ecx, &edx) != 0 && (ecx & bit_F16C) != 0;
+}
+#endif
+
 // The compiled instruction sets this machine runs, best first.
 std::vector<Choice> Runnable() {
   std::vector<Choice> runnable;
 #if HWY_ARCH_X86
   __builtin_cpu_init();
   const bool avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") &&
-                    __builtin_cpu_supports("bmi") && __builtin_cpu_supports("bmi2") &&
-                    __builtin_cpu_supports("f16c") && __builtin_cpu_supports("aes") &&
-                    __builtin_cpu_supports("pclmul");
+                    __builtin_cpu_supports("bmi") && __builtin_cpu_supports("bmi2") && HasF16c() &&
+                    __builtin_cpu_supports("aes") && __builtin_cpu_supports("pclmul");
 #if HWY_TARGETS & HWY_AVX3
   if (avx2 && __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl") &&
       __builtin_cpu_supports("avx512dq") && __builtin_cpu_supports("avx512bw"))
