@@ -137,7 +137,13 @@ void WorkerSession::Advance(Time now, SessionOutput& out) {
     if (it == early_.end()) return;
     const wire::Envelope envelope = std::move(it->envelope);
     early_.erase(it);
-    Dispatch(envelope, now, out);
+    // Its own error boundary: a refusal drops this message, not the output of the message or the
+    // result that made its turn come (OnResult and Tick are called outside any boundary).
+    try {
+      Dispatch(envelope, now, out);
+    } catch (const DecodeError& error) {
+      LogRejected("worker session (a message that waited)", error.what());
+    }
   }
 }
 

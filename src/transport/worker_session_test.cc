@@ -181,6 +181,28 @@ TEST_F(Session, LateAndForeignMessagesChangeNothing) {
   EXPECT_EQ(session_.OnMessage(Sensor(8), At(10)).tasks.size(), 2u) << "still in step";
 }
 
+// Found by fuzz/worker_session_fuzz.cc (corpus file regression-buffered-sensor-data-refused-in-
+// on-result): a SensorData of the next step naming a slot this worker does not hold waits while
+// this step is processed; when the last result comes, the buffered message is taken and refused.
+// The refusal escaped OnResult, which the worker calls outside any error boundary (the worker
+// process ended), and took the step's last WorkReply with it. Now the buffered message alone is
+// dropped.
+TEST_F(Session, ABufferedMessageRefusedWhenItsTurnComesDropsOnlyItself) {
+  Join(7);
+  SessionOutput out = session_.OnMessage(Sensor(7), At(3));
+  ASSERT_EQ(out.tasks.size(), 2u);
+  session_.OnMessage(Sensor(8, {1, 3}), At(4));
+  session_.OnMessage(GoOn(8), At(5));
+  EXPECT_EQ(session_.waiting(), 2u);
+  std::vector<wire::Envelope> pushed;
+  ASSERT_NO_THROW(pushed = Process(std::move(out)));
+  EXPECT_EQ(Replies(pushed, 7), 2) << "the step's replies went out";
+  EXPECT_FALSE(session_.processing());
+  EXPECT_EQ(session_.next_step(), 8u);
+  EXPECT_EQ(session_.waiting(), 0u);
+  EXPECT_EQ(Replies(Process(session_.OnMessage(Sensor(8), At(20))), 8), 2) << "still in step";
+}
+
 TEST_F(Session, MessagesFarAheadAreNotKeptAndTheBufferIsBounded) {
   Join(7);
   for (std::uint64_t step : {7 + WorkerSession::kWindow + 1, std::uint64_t{1} << 63,
