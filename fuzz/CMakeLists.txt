@@ -5,6 +5,14 @@ file(GLOB DGMAP_FUZZ_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_fuz
 # What the targets may call; a target for the transport adds dgmap_transport here.
 set(DGMAP_FUZZ_LIBRARIES dgmap_io dgmap_transport)
 
+# The generated seeds of map_bundle and worker_session (seeds.cc): `fuzz_seeds fuzz/corpus`
+# (re)writes them; fuzz_replay_test checks that the committed ones are current.
+add_library(dgmap_fuzz_seeds STATIC seeds.cc)
+target_link_libraries(dgmap_fuzz_seeds PUBLIC dgmap_transport PRIVATE dgmap_warnings)
+target_include_directories(dgmap_fuzz_seeds PUBLIC ${PROJECT_SOURCE_DIR})  # "fuzz/…"
+add_executable(fuzz_seeds seeds_main.cc)
+target_link_libraries(fuzz_seeds PRIVATE dgmap_fuzz_seeds dgmap_warnings)
+
 if(DGMAP_FUZZ)
   foreach(source ${DGMAP_FUZZ_SOURCES})
     get_filename_component(stem ${source} NAME_WE)
@@ -17,7 +25,7 @@ if(DGMAP_FUZZ)
   endforeach()
 else()
   dgmap_test(fuzz_replay_test SOURCES replay_test.cc ${DGMAP_FUZZ_SOURCES}
-    LIBS ${DGMAP_FUZZ_LIBRARIES})
+    LIBS ${DGMAP_FUZZ_LIBRARIES} dgmap_fuzz_seeds)
   target_include_directories(fuzz_replay_test PRIVATE ${PROJECT_SOURCE_DIR})  # "fuzz/…"
   target_compile_definitions(fuzz_replay_test PRIVATE
     DGMAP_FUZZ_CORPUS_DIR="${CMAKE_CURRENT_SOURCE_DIR}/corpus")

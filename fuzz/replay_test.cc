@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "fuzz/fuzz_target.h"
+#include "fuzz/seeds.h"
 
 namespace dgmap::fuzz {
 namespace {
@@ -59,6 +60,19 @@ TEST(Replay, EveryCorpusHasATarget) {
     if (entry.is_directory()) {
       EXPECT_TRUE(targets.contains(entry.path().filename().string())) << entry.path();
     }
+  }
+}
+
+// The generated seeds in the corpora are what fuzz/seeds.cc makes of the wire format now (after a
+// change of the format: build/fuzz/fuzz_seeds fuzz/corpus).
+TEST(Seeds, AreCurrent) {
+  const std::vector<Seed> seeds = Seeds();
+  EXPECT_GE(seeds.size(), 6u);
+  for (const Seed& seed : seeds) {
+    const std::filesystem::path file = kCorpora / seed.target / seed.name;
+    std::ifstream in(file, std::ios::binary);
+    const std::string bytes{std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+    EXPECT_TRUE(bytes == seed.bytes) << file << ": not what fuzz_seeds writes";
   }
 }
 
