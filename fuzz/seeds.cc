@@ -31,15 +31,23 @@ PatchContent Content(PatchKey key, bool relative, int cells) {
   return content;
 }
 
+std::string Prefixed(char first, const std::string& rest) {
+  std::string bytes;  // (not first + rest: GCC 12 warns of an overlap that cannot be)
+  bytes.reserve(rest.size() + 1);
+  bytes.push_back(first);
+  bytes.append(rest);
+  return bytes;
+}
+
 // The target's two frames: 0 + the serialised PatchBundle, 1 + the zstd frame as sent.
 std::string Serialised(const PatchBundle& bundle) {
   const std::string frame = transport::CompressBundle(bundle);
   std::string raw(ZSTD_getFrameContentSize(frame.data(), frame.size()), '\0');
   raw.resize(ZSTD_decompress(raw.data(), raw.size(), frame.data(), frame.size()));
-  return std::string(1, '\0') + raw;
+  return Prefixed('\0', raw);
 }
 std::string Frame(const PatchBundle& bundle) {
-  return std::string(1, '\1') + transport::CompressBundle(bundle);
+  return Prefixed('\1', transport::CompressBundle(bundle));
 }
 
 void BundleSeeds(std::vector<Seed>& seeds) {
