@@ -23,7 +23,8 @@ namespace {
 struct WorkerArguments {
   transport::WorkerOptions options;
   int cache_mb = 32;
-  int max_message_mb = 64;
+  int maps_mb = 1024;
+  int max_message_mb = 32;
   bool quiet = false;
   security::WorkerSecuritySettings security;
   int session_idle_seconds = 120;
@@ -49,8 +50,13 @@ void Setup(CLI::App& program) {
                    "0: none, every patch a main robot believes here may have to be sent again)")
       ->check(CLI::Range(0, 1 << 20));
   worker
+      ->add_option("--maps-mb", arguments->maps_mb,
+                   "map patches and tables held for main robots in all, the patch cache's "
+                   "included (default 1024 MB); past it, work is answered Busy")
+      ->check(CLI::Range(1, 1 << 20));
+  worker
       ->add_option("--max-message-mb", arguments->max_message_mb,
-                   "larger messages are refused (default 64 MB)")
+                   "larger messages are refused (default 32 MB)")
       ->check(CLI::Range(1, 2047));
   worker->add_flag("--quiet", arguments->quiet, "log warnings and errors only");
   worker
@@ -86,6 +92,7 @@ void Setup(CLI::App& program) {
     if (!arguments->options.security.curve())
       spdlog::warn("{}", security::InsecureWarning("worker"));
     arguments->options.cache_bytes = static_cast<std::size_t>(arguments->cache_mb) << 20;
+    arguments->options.budgets.map_bytes = static_cast<std::size_t>(arguments->maps_mb) << 20;
     arguments->options.limits.max_message_bytes =
         static_cast<std::size_t>(arguments->max_message_mb) << 20;
     signal(SIGPIPE, SIG_IGN);

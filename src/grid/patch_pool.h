@@ -9,6 +9,7 @@
 // copied on every thread but freed on the one that resamples, so per-thread lists left one thread
 // allocating from glibc while another held 16 MiB of idle blocks (8 MB more peak memory at N = 30).
 
+#include <atomic>
 #include <cstddef>
 #include <memory>
 #include <mutex>
@@ -29,7 +30,10 @@ class PatchBlocks {
     for (void* block : free_) Delete(block);
     Gone() = true;  // blocks freed later (by static objects at exit) go straight back
   }
+  static inline std::atomic<std::int64_t> live{0};  // blocks handed out and not given back
+
   static void* Take() {
+    live.fetch_add(1, std::memory_order_relaxed);
     if (!Gone()) {
       PatchBlocks& pool = Instance();
       std::lock_guard lock(pool.mutex_);
@@ -42,6 +46,7 @@ class PatchBlocks {
     return New();
   }
   static void Give(void* block) {
+    live.fetch_sub(1, std::memory_order_relaxed);
     if (!Gone()) {
       PatchBlocks& pool = Instance();
       std::lock_guard lock(pool.mutex_);
@@ -79,6 +84,11 @@ struct PatchDeleter {
 };
 
 }  // namespace detail
+
+// Patches alive in this process now (what a worker's map budget counts; shared ones once).
+inline std::int64_t LivePatches() {
+  return detail::PatchBlocks::live.load(std::memory_order_relaxed);
+}
 
 // An empty patch, or a copy of `original`. (If the control block cannot be allocated, shared_ptr
 // calls the deleter, which returns the block.)

@@ -10,6 +10,7 @@ namespace {
 constexpr const char* kCounterNames[] = {"worker_joins",
                                          "worker_failures",
                                          "worker_deaths",
+                                         "worker_busy",
                                          "work_packages",
                                          "patches_sent",
                                          "missing_patch_rounds",

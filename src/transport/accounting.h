@@ -19,6 +19,7 @@ enum class Counter {
   kWorkerJoins,
   kWorkerFailures,  // Stateless: a worker timed out or broke; its particles went elsewhere
   kWorkerDeaths,    // Stateful: a worker was declared dead; its particles are matched here
+  kWorkerBusy,      // a worker answered Busy (its budgets are used up): matched elsewhere
   kWorkPackages,
   kPatchesSent,
   kMissingPatchRounds,

@@ -2,6 +2,7 @@
 
 #include <zstd.h>
 
+#include <algorithm>
 #include <bit>
 #include <cmath>
 #include <cstring>
@@ -248,7 +249,7 @@ std::vector<PatchKey> FromProto(const wire::PatchTable& proto) {
   return table;
 }
 
-void CheckTable(const wire::PatchTable& proto, const DecodeLimits& limits) {
+std::size_t CheckTable(const wire::PatchTable& proto, const DecodeLimits& limits) {
   const int n = proto.px_size();
   if (static_cast<std::size_t>(n) > limits.max_map_patches || proto.py_size() != n ||
       proto.sequence_size() != n || proto.slot_size() != n)
@@ -264,9 +265,11 @@ void CheckTable(const wire::PatchTable& proto, const DecodeLimits& limits) {
     max_y = i == 0 ? proto.py(i) : std::max<std::int64_t>(max_y, proto.py(i));
   }
   // The receiver allocates a table covering the bounding box: keep that bounded too.
-  if (n > 0 && static_cast<double>(max_x - min_x + 1) * static_cast<double>(max_y - min_y + 1) >
-                   static_cast<double>(limits.max_map_patches))
+  const double area =
+      n > 0 ? static_cast<double>(max_x - min_x + 1) * static_cast<double>(max_y - min_y + 1) : 0.0;
+  if (area > static_cast<double>(limits.max_map_patches))
     Fail("patch_table: bounding box too large");
+  return static_cast<std::size_t>(area);
 }
 
 void AddWork(std::span<const filter::ParticleWork> work, Column* poses, Column* noise) {
@@ -363,11 +366,20 @@ PatchBundle DecompressBundle(std::string_view bytes, const DecodeLimits& limits)
   wire::PatchBundle proto;
   if (!proto.ParseFromArray(raw.data(), static_cast<int>(raw.size())))
     Fail("patches: not a PatchBundle");
-  bundle.maps.reserve(static_cast<std::size_t>(proto.maps_size()));
+  // What the tables and the contents make the receiver allocate, before it does.
+  std::size_t area = 0, entries = 0;
   for (const wire::PatchTable& table : proto.maps()) {
-    CheckTable(table, limits);
-    bundle.maps.push_back(FromProto(table));
+    area += CheckTable(table, limits);
+    entries += static_cast<std::size_t>(table.px_size());
   }
+  if (std::max(area, entries) > limits.max_bundle_patches)
+    Fail("patches: tables of " + std::to_string(std::max(area, entries)) +
+         " patches in all, more than the limit");
+  if (static_cast<std::size_t>(proto.contents_size()) > limits.max_bundle_contents)
+    Fail("patches: " + std::to_string(proto.contents_size()) +
+         " patch contents, more than the limit");
+  bundle.maps.reserve(static_cast<std::size_t>(proto.maps_size()));
+  for (const wire::PatchTable& table : proto.maps()) bundle.maps.push_back(FromProto(table));
   bundle.contents.reserve(static_cast<std::size_t>(proto.contents_size()));
   for (const wire::PatchContent& content : proto.contents())
     bundle.contents.push_back(FromProto(content));

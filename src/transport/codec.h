@@ -26,17 +26,27 @@ inline double Seconds(Time::duration duration) {
   return std::chrono::duration<double>(duration).count();
 }
 
-// Bounds on what a peer can make us allocate or compute.
+// Bounds on what one message can make us allocate or compute, sized from the biggest legitimate
+// messages measured, with headroom (docs/SECURITY.md, "Budgets").
 struct DecodeLimits {
-  std::size_t max_message_bytes = std::size_t{64} << 20;    // also set as ZMQ_MAXMSGSIZE
-  std::size_t max_inflated_bytes = std::size_t{256} << 20;  // a decompressed patch bundle
-  std::size_t max_map_patches = std::size_t{1} << 22;       // bounding box of one patch table
+  std::size_t max_message_bytes = std::size_t{32} << 20;   // also set as ZMQ_MAXMSGSIZE
+  std::size_t max_inflated_bytes = std::size_t{32} << 20;  // a decompressed patch bundle
+  std::size_t max_map_patches = std::size_t{1} << 18;      // bounding box of one patch table
+  std::size_t max_bundle_patches = std::size_t{1} << 18;   // … of all a bundle's tables
+  std::size_t max_bundle_contents = std::size_t{1} << 16;  // patches (8 KiB each) it makes
+  int send_queue = 1000;     // ZMQ_SNDHWM: messages queued per connection
+  int receive_queue = 1000;  // ZMQ_RCVHWM (the worker's ROUTER: 16)
 };
 
 // A frame that is not a valid message; the text names the field and the value.
 class DecodeError : public std::runtime_error {
  public:
   using std::runtime_error::runtime_error;
+};
+// A valid message that the receiver's budgets have no room for now (a worker answers Busy).
+class OverBudget : public DecodeError {
+ public:
+  using DecodeError::DecodeError;
 };
 
 // A patch's wire name: where it is and which (processed scan, slot) wrote it last. Processing is
@@ -118,7 +128,7 @@ matching::MatchResult ResultAt(const wire::WorkReply& reply, int i,
 // A bundle as it travels: serialised, then zstd-compressed. DecompressBundle throws DecodeError.
 std::string CompressBundle(const PatchBundle& bundle);
 PatchBundle DecompressBundle(std::string_view bytes, const DecodeLimits& limits);
-// The checks of a patch table from a peer (also used by MissingPatches).
-void CheckTable(const wire::PatchTable& proto, const DecodeLimits& limits);
+// The checks of a patch table from a peer (also used by MissingPatches); its bounding box's area.
+std::size_t CheckTable(const wire::PatchTable& proto, const DecodeLimits& limits);
 
 }  // namespace dgmap::transport

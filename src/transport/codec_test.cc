@@ -229,6 +229,25 @@ TEST(Codec, BadBundlesAreRefusedBeforeTheyInflate) {
   EXPECT_THROW(DecompressBundle(CompressBundle(twice), {}), DecodeError);
 }
 
+TEST(Codec, ABundleOfTooManyPatchContentsOrTooLargeTablesIsRefused) {
+  PatchBundle bundle;
+  for (int i = 0; i < 5; ++i) bundle.contents.push_back({{1, 0, i, 0}, false, {{3, {}}}});
+  DecodeLimits limits;
+  limits.max_bundle_contents = 4;
+  EXPECT_THROW(DecompressBundle(CompressBundle(bundle), limits), DecodeError);
+  limits.max_bundle_contents = 5;
+  EXPECT_EQ(DecompressBundle(CompressBundle(bundle), limits).contents.size(), 5u);
+  // Two tables whose corners span 10 x 10 patches each: 200 patches of tables in all.
+  PatchBundle tables;
+  tables.maps.assign(2, {{1, 0, 0, 0}, {1, 0, 9, 9}});
+  limits.max_bundle_patches = 199;
+  EXPECT_THROW(DecompressBundle(CompressBundle(tables), limits), DecodeError);
+  limits.max_bundle_patches = 200;
+  EXPECT_EQ(DecompressBundle(CompressBundle(tables), limits).maps.size(), 2u);
+  limits.max_map_patches = 99;  // one table's box
+  EXPECT_THROW(DecompressBundle(CompressBundle(tables), limits), DecodeError);
+}
+
 // What a link does with a frame, short of the socket: parse, validate, inflate the patches.
 bool Survives(const std::string& bytes) {
   wire::Envelope envelope;

@@ -47,6 +47,14 @@ class KeyedMap {
 
   std::vector<PatchKey> Table() const;  // every named patch, in table order
   std::size_t patch_count() const { return entries_.size(); }
+  // The map's own tables (grid and names) in bytes, and as patches of the grid's table; its
+  // patches are counted apart (they may be shared).
+  std::size_t table_bytes() const {
+    return table_patches() * sizeof(std::shared_ptr<grid::Patch>) + entries_.size() * sizeof(Entry);
+  }
+  std::size_t table_patches() const {
+    return static_cast<std::size_t>(grid_.width()) * static_cast<std::size_t>(grid_.height());
+  }
   const std::shared_ptr<const grid::Patch>* Find(int px, int py) const;
   const PatchKey* KeyAt(int px, int py) const;
 

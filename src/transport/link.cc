@@ -83,8 +83,8 @@ void Link::Open() {
   socket_.set(zmq::sockopt::tcp_keepalive_cnt, 3);
   socket_.set(zmq::sockopt::linger, 0);  // a closed socket never blocks the process
   socket_.set(zmq::sockopt::maxmsgsize, static_cast<std::int64_t>(limits_.max_message_bytes));
-  socket_.set(zmq::sockopt::sndhwm, 100000);
-  socket_.set(zmq::sockopt::rcvhwm, 100000);
+  socket_.set(zmq::sockopt::sndhwm, limits_.send_queue);
+  socket_.set(zmq::sockopt::rcvhwm, limits_.receive_queue);
   // Reconnect quickly to a worker that restarts, but do not hammer a dead address.
   socket_.set(zmq::sockopt::reconnect_ivl, 100);
   socket_.set(zmq::sockopt::reconnect_ivl_max, 500);

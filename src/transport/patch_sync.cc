@@ -90,12 +90,11 @@ KeyedMap AssembleMap(const grid::GridOptions& options, const std::vector<PatchKe
   KeyedMap map = started ? std::move(*start) : KeyedMap(options);
   for (const PatchKey& key : table) {
     if (const PatchKey* have = map.KeyAt(key.px, key.py); started && have && *have == key) continue;
-    std::shared_ptr<const grid::Patch> patch;
-    if (auto sent = contents.find(key); sent != contents.end()) {
+    // One patch per content however many tables name it (a name stands for one content).
+    std::shared_ptr<const grid::Patch> patch = cache.Find(run, key);
+    if (auto sent = contents.find(key); !patch && sent != contents.end()) {
       patch = ApplyContent(nullptr, *sent->second);
       cache.Insert(run, key, patch);
-    } else {
-      patch = cache.Find(run, key);
     }
     if (!patch) {
       missing.push_back(key);

@@ -21,6 +21,24 @@ KeyedMap RowMap(int count, std::uint64_t step, std::uint32_t slot) {
   return map;
 }
 
+// Tables that name one content make one patch, however many there are (a bundle's patch budget
+// counts contents, so N maps sharing a patch must not make N of them).
+TEST(AssembleMap, TablesNamingOneContentShareOnePatch) {
+  PatchCache cache(0);
+  const PatchContent content{{6, 1, 2, 3}, false, {{5, grid::Cell{1, 1, 1, 1}}}};
+  const std::vector<PatchContent> sent{content};
+  const ContentIndex contents = IndexContents(sent);
+  std::vector<PatchKey> missing;
+  const std::int64_t before = grid::LivePatches();
+  const KeyedMap a = AssembleMap({}, {content.key}, contents, cache, 9, missing);
+  const KeyedMap b = AssembleMap({}, {content.key}, contents, cache, 9, missing);
+  EXPECT_TRUE(missing.empty());
+  EXPECT_EQ(grid::LivePatches() - before, 1);
+  ASSERT_NE(a.Find(2, 3), nullptr);
+  EXPECT_EQ(a.Find(2, 3)->get(), b.Find(2, 3)->get());
+  EXPECT_EQ((*b.Find(2, 3))->cells[5].visits, 1);
+}
+
 TEST(PatchLedger, APeerHoldsWhatItMadeAndWasSentUntilItSaysItLacksIt) {
   PatchLedger ledger;
   const int a = ledger.NewPeer(), b = ledger.NewPeer();

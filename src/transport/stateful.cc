@@ -91,6 +91,13 @@ void Coordinator::OnSendFailed(int m) {
   if (members_[Index(m)].state == State::kJoining) members_[Index(m)].state = State::kAbsent;
 }
 
+void Coordinator::OnBusy(int m) {
+  Member& member = members_[Index(m)];
+  accounting_->Count(Counter::kWorkerBusy);
+  if (member.state == State::kJoining) member.state = State::kAbsent;  // asked again later
+  if (member.state == State::kLive) DeclareDead(m, "busy");
+}
+
 void Coordinator::OnPong(int m, const wire::Pong& pong, Time now) {
   Member& member = members_[Index(m)];
   if (member.state == State::kLive && pong.instance() != member.instance)

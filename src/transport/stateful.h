@@ -74,6 +74,7 @@ class Coordinator {
   void OnPushed(const wire::Envelope& envelope, std::size_t bytes, Time now);
   void OnPong(int member, const wire::Pong& pong, Time now);
   void OnSendFailed(int member);  // a control message could not go (no connection)
+  void OnBusy(int member);        // the worker has no room for our session (its budgets)
   void OnLocalResult(std::uint32_t slot, const matching::MatchResult& result, double busy,
                      Time now);
   void Tick(Time now);

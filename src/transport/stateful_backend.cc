@@ -159,6 +159,7 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
       controls[m].Drain([this, m](const Frame& frame) {
         if (frame.envelope.has_pong())
           coordinator->OnPong(static_cast<int>(m), frame.envelope.pong(), Clock::now());
+        if (frame.envelope.has_busy()) coordinator->OnBusy(static_cast<int>(m));
       });
     inbox.RunAll();
     ran_task = pool.threads() == 0 && pool.RunOne();  // no local threads: rescues run here

@@ -215,6 +215,20 @@ TEST_F(Coordination, AWorkerThatNeverAnswersIsDeadAfterTheTimeoutAndItsParticles
   EXPECT_EQ(coordinator_->Split(), (std::vector<int>{6, 0, 0}));
 }
 
+TEST_F(Coordination, ABusyWorkerIsDeadAtOnceAndItsParticlesAreMatchedHere) {
+  StartAndJoin();
+  workers_[1].replies = false;
+  Step(0);
+  coordinator_->OnBusy(1);  // its budgets are used up (a Busy on the control link)
+  Advance(0);
+  EXPECT_FALSE(coordinator_->live(1));
+  EXPECT_EQ(local_, (std::vector<std::uint32_t>{3, 4, 5}));
+  MatchLocal();
+  EXPECT_TRUE(coordinator_->StepDone());
+  EXPECT_EQ(Count(Counter::kWorkerBusy), 1);
+  EXPECT_EQ(Count(Counter::kWorkerDeaths), 1);
+}
+
 TEST_F(Coordination, AHelperAnsweringJustUnderTheTimeoutStaysLive) {
   StartAndJoin();
   workers_[1].replies = false;

@@ -80,10 +80,12 @@ void Requester::Sent(std::vector<int> slots, std::uint64_t id, Time now) {
 Requester::Answer Requester::OnReply(const wire::Envelope& reply, std::uint64_t step) {
   const std::uint64_t id = reply.has_work_reply()        ? reply.work_reply().request()
                            : reply.has_missing_patches() ? reply.missing_patches().request()
+                           : reply.has_busy()            ? reply.busy().request()
                                                          : 0;
   auto request = std::find_if(flight_.begin(), flight_.end(),
                               [id](const Request& r) { return r.id == id && id != 0; });
   if (!live_ || request == flight_.end()) return {};  // late or duplicate: not for a request
+  if (reply.has_busy()) return {Verdict::kBusy, &*request};
   if (reply.has_missing_patches()) {
     const Retry retry = NextRetry(request->missing_rounds);
     return {retry == Retry::kGiveUp ? Verdict::kFail : Verdict::kResend, &*request, retry};

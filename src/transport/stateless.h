@@ -47,7 +47,7 @@ struct Request {
 
 class Requester {
  public:
-  enum class Verdict { kIgnore, kAccept, kResend, kFail };
+  enum class Verdict { kIgnore, kAccept, kResend, kFail, kBusy };
   struct Answer {
     Verdict verdict = Verdict::kIgnore;
     Request* request = nullptr;
@@ -67,7 +67,7 @@ class Requester {
   bool OnPong();
   void Sent(std::vector<int> slots, std::uint64_t id, Time now);
   // What a reply from the worker means during step `step`; a WorkReply that does not fit the
-  // request it names (another step, other particles) is kFail.
+  // request it names (another step, other particles) is kFail; Busy for a request, kBusy.
   Answer OnReply(const wire::Envelope& reply, std::uint64_t step);
   void Resent(Request& request, std::uint64_t id, Time now);
   void Completed(const Request& request);

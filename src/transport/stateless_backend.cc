@@ -240,6 +240,9 @@ class StatelessBackend final : public DistributedBackend {
         return;
       case Requester::Verdict::kFail:
         return Fail(remote, "sent a reply that does not fit its request");
+      case Requester::Verdict::kBusy:
+        accounting.Count(Counter::kWorkerBusy);
+        return Fail(remote, "is busy");
       case Requester::Verdict::kResend:
         return SendAgain(remote, *answer.request, reply.missing_patches(), answer.retry);
       case Requester::Verdict::kAccept:

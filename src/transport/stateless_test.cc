@@ -92,6 +92,20 @@ TEST(Requester, AHelperAnsweringJustUnderTheTimeoutIsInTime) {
   EXPECT_TRUE(requester.live());
 }
 
+TEST(Requester, BusyForARequestInFlightIsBusyAndForAnyOtherIgnored) {
+  Requester requester = Live();
+  requester.Sent({3, 4}, 11, At(100));
+  wire::Envelope busy;
+  busy.mutable_busy()->set_request(12);
+  EXPECT_EQ(requester.OnReply(busy, 5).verdict, Requester::Verdict::kIgnore);
+  busy.mutable_busy()->set_request(11);
+  const Requester::Answer answer = requester.OnReply(busy, 5);
+  ASSERT_EQ(answer.verdict, Requester::Verdict::kBusy);
+  EXPECT_EQ(answer.request->slots, (std::vector<int>{3, 4}));
+  EXPECT_EQ(requester.Fail(At(101)), (std::vector<int>{3, 4})) << "the slots go elsewhere";
+  EXPECT_FALSE(requester.live());
+}
+
 TEST(Requester, AtTheTimeoutItFailsAndTheLateReplyIsIgnored) {
   Requester requester = Live();
   requester.Sent({3}, 11, At(100));

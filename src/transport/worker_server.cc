@@ -3,6 +3,8 @@
 #include <map>
 #include <mutex>
 
+#include "grid/patch_pool.h"
+#include "security/peer_quota.h"
 #include "transport/link.h"
 #include "transport/thread_pool.h"
 #include "transport/worker_session.h"
@@ -11,6 +13,7 @@ namespace dgmap::transport {
 namespace {
 
 using Clock = std::chrono::steady_clock;
+using Lease = security::PeerQuota::Lease;
 
 MapBounds Union(const std::optional<MapBounds>& a, const MapBounds& b) {
   if (!a) return b;
@@ -20,12 +23,25 @@ MapBounds Union(const std::optional<MapBounds>& a, const MapBounds& b) {
   return {x0, y0, x1 - x0, y1 - y0};
 }
 
+// The ROUTER takes every main robot's control messages and WorkPackages: few are in flight from
+// each (a pipeline of 2, a handshake's), and a short queue per connection bounds what a flooding
+// peer makes libzmq hold (TCP flow control slows it instead).
+DecodeLimits RouterLimits(DecodeLimits limits) {
+  limits.receive_queue = std::min(limits.receive_queue, 16);
+  return limits;
+}
+
 }  // namespace
 
 struct WorkerServer::Impl {
   struct Session {
     std::shared_ptr<WorkerSession> machine;
     Link sub, push;
+    Lease lease;  // of the sessions budget
+  };
+  struct Owner {  // of a run: the key that started it
+    std::string key;
+    Lease lease;  // of the runs budget
   };
   // A Stateless slot's last map here: the one it made at step `made_at` (its last WorkReply), or
   // an assembled map that was never processed (kNotMade). A cache, not state: it may be anything.
@@ -37,10 +53,14 @@ struct WorkerServer::Impl {
 
   explicit Impl(const WorkerOptions& worker_options)
       : options(worker_options),
+        session_quota(options.budgets.sessions_per_peer, options.budgets.sessions),
+        run_quota(options.budgets.runs_per_peer, options.budgets.runs),
+        queue_quota(options.budgets.queued_per_peer, options.budgets.queued),
+        queue_bytes_quota(options.budgets.queued_bytes / 2, options.budgets.queued_bytes),
         zap(options.security.curve()
                 ? std::make_unique<security::ZapAuthenticator>(context, options.security.allowed)
                 : nullptr),
-        router(context, zmq::socket_type::router, "worker", options.limits),
+        router(context, zmq::socket_type::router, "worker", RouterLimits(options.limits)),
         cache(options.cache_bytes),
         instance(FreshIdentifier()),
         // One thread: match on the I/O thread itself, between polls (no hand-over, no wake-ups).
@@ -63,7 +83,12 @@ struct WorkerServer::Impl {
         });
       ran_task = pool.threads() == 0 && pool.RunOne();
       inbox.RunAll();
-      for (auto& [run, session] : sessions) Send(session, session.machine->Tick(Clock::now()));
+      std::size_t tables = 0;
+      for (auto& [run, session] : sessions) {
+        Send(session, session.machine->Tick(Clock::now()));
+        tables += session.machine->table_bytes();
+      }
+      session_table_bytes = tables;
       Expire();
     }
   }
@@ -72,11 +97,18 @@ struct WorkerServer::Impl {
   // sessions' control messages (resends and Particles come this way).
   void HandleControl(Frame& frame) {
     const std::uint64_t run = frame.envelope.run_id();
-    CheckOwner(run, frame);
+    if (!CheckOwner(run, frame)) return ReplyBusy(frame, "runs");
     switch (frame.envelope.body_case()) {
-      case wire::Envelope::kWorkPackage:
+      case wire::Envelope::kWorkPackage: {
+        std::optional<Lease> queued = queue_quota.Lend(frame.peer_key);
+        std::optional<Lease> bytes =
+            queued ? queue_bytes_quota.Lend(frame.peer_key, frame.bytes) : std::nullopt;
+        if (!bytes) return ReplyBusy(frame, "queued work");
+        if (!FitMaps()) return ReplyBusy(frame, "map");
         stateless_runs[run] = Clock::now();
-        return pool.Post([this, identity = frame.route, request = std::move(frame.envelope),
+        auto leases =
+            std::make_shared<std::pair<Lease, Lease>>(std::move(*queued), std::move(*bytes));
+        return pool.Post([this, leases, identity = frame.route, request = std::move(frame.envelope),
                           received = Clock::now()] {
           // Queued past its deadline: its main robot has given up on it (and asked again).
           if (Clock::now() - received > options.package_deadline) {
@@ -91,10 +123,12 @@ struct WorkerServer::Impl {
             if (reply->body_case() != wire::Envelope::BODY_NOT_SET) router.Send(*reply, identity);
           });
         });
+      }
       case wire::Envelope::kPing:
         return ReplyPong(frame.route, run, frame.envelope.ping().nonce());
       case wire::Envelope::kStartPackage:
-        StartSession(run, frame.envelope.start_package(), frame.peer_address, frame.peer_key);
+        if (!StartSession(run, frame.envelope.start_package(), frame.peer_address, frame.peer_key))
+          return ReplyBusy(frame, "sessions");
         return ReplyPong(frame.route, run, 0);
       case wire::Envelope::kEndSession:
         if (sessions.erase(run) > 0) spdlog::info("worker: run {:016x} ended its session", run);
@@ -106,24 +140,49 @@ struct WorkerServer::Impl {
     if (it == sessions.end())
       throw DecodeError("a " + std::string(KindName(frame.envelope)) + " for run " +
                         std::to_string(run) + ", which has no session here");
-    Send(it->second, it->second.machine->OnMessage(frame.envelope, Clock::now()));
+    try {
+      Send(it->second, it->second.machine->OnMessage(frame.envelope, Clock::now()));
+    } catch (const OverBudget&) {
+      ReplyBusy(frame, "map");
+    }
   }
 
   // A run belongs to the key that started it (its first WorkPackage or StartPackage): messages
   // of that run from any other key are refused (CURVE; plaintext peers all have the key "").
-  void CheckOwner(std::uint64_t run, const Frame& frame) {
+  // False: a new run that the key's or the process's budget of runs has no room for.
+  bool CheckOwner(std::uint64_t run, const Frame& frame) {
     const auto kind = frame.envelope.body_case();
     const bool claims =
         kind == wire::Envelope::kWorkPackage || kind == wire::Envelope::kStartPackage;
     auto it = owners.find(run);
     if (it == owners.end()) {
-      if (claims) owners.emplace(run, frame.peer_key);
-      return;
+      std::optional<Lease> lease = claims ? run_quota.Lend(frame.peer_key) : std::nullopt;
+      if (lease) owners.emplace(run, Owner{frame.peer_key, std::move(*lease)});
+      return lease || !claims;
     }
-    if (it->second != frame.peer_key)
+    if (it->second.key != frame.peer_key)
       throw DecodeError("a " + std::string(KindName(frame.envelope)) + " for run " +
                         std::to_string(run) + " from key " + frame.peer_key +
                         ", not from the key that started the run");
+    return true;
+  }
+
+  static wire::Envelope Busy(const wire::Envelope& request) {
+    wire::Envelope envelope;
+    envelope.set_run_id(request.run_id());
+    envelope.mutable_busy()->set_request(request.sequence());
+    return envelope;
+  }
+
+  // No room for it in a budget: the main robot does that work itself or elsewhere.
+  void ReplyBusy(const Frame& frame, std::string_view budget) {
+    LogRejected("worker " + endpoint, "Busy: no room in the " + std::string(budget) +
+                                          " budget for a " + std::string(KindName(frame.envelope)) +
+                                          " from key " + frame.peer_key);
+    wire::Envelope busy = Busy(frame.envelope);
+    router.Send(busy, frame.route);
+    const std::uint64_t run = frame.envelope.run_id();
+    if (!sessions.contains(run) && !stateless_runs.contains(run)) owners.erase(run);  // unclaimed
   }
 
   void ReplyPong(const std::string& identity, std::uint64_t run, std::uint64_t nonce) {
@@ -147,16 +206,23 @@ struct WorkerServer::Impl {
 
   // Connects back to the address the StartPackage came from (never to a host a message names:
   // start.main_host is ignored), as a CURVE client of the key that sent it.
-  void StartSession(std::uint64_t run, const wire::StartPackage& start, const std::string& peer,
+  bool StartSession(std::uint64_t run, const wire::StartPackage& start, const std::string& peer,
                     const std::string& peer_key) {
     const std::string& host = peer;
     if (host.empty()) throw DecodeError("a StartPackage from no peer address (not over tcp)");
+    // A new StartPackage for a run replaces its session (the main robot resynchronises us).
+    if (!FitMaps()) return false;
+    auto old = sessions.find(run);
+    std::optional<Lease> lease =
+        old != sessions.end() ? std::move(old->second.lease) : session_quota.Lend(peer_key);
+    if (!lease) return false;
     const std::string address =
         "tcp://" + (host.find(':') != std::string::npos ? "[" + host + "]" : host) + ":";
     Session session{std::make_shared<WorkerSession>(run, start, Clock::now(), cache, ProcessLoad,
                                                     options.limits),
                     Link(context, zmq::socket_type::sub, "worker broadcast", options.limits, run),
-                    Link(context, zmq::socket_type::push, "worker push", options.limits, run)};
+                    Link(context, zmq::socket_type::push, "worker push", options.limits, run),
+                    std::move(*lease)};
     if (zap) {
       const security::PublicKey main_key = security::PublicKey::FromZ85(peer_key, "peer key");
       session.sub.UseCurveClient(*options.security.own, main_key);
@@ -166,12 +232,14 @@ struct WorkerServer::Impl {
     session.sub.Subscribe(MemberTopic(start.member()));
     session.sub.Connect(address + std::to_string(start.broadcast_port()));
     session.push.Connect(address + std::to_string(start.reply_port()));
-    // A new StartPackage for a run replaces its session (the main robot resynchronises us).
+    session.machine->LimitPatches(
+        [this](std::size_t n) { return FitMaps(n * sizeof(grid::Patch)); });
     sessions.insert_or_assign(run, std::move(session));
     spdlog::info(
         "worker: Stateful session for run {:016x}: member {}, epoch {}, {} particles, "
         "from step {}",
         run, start.member(), start.epoch(), start.particle_count(), start.next_step());
+    return true;
   }
 
   void Send(Session& session, SessionOutput output) {
@@ -209,7 +277,13 @@ struct WorkerServer::Impl {
   // the patches, and the slots whose base map, it does not have. No reply to a bad package.
   wire::Envelope RunPackage(const wire::Envelope& request) {
     wire::Envelope reply;
-    Guarded("worker " + endpoint, [&] { reply = Match(request.run_id(), request); });
+    Guarded("worker " + endpoint, [&] {
+      try {
+        reply = Match(request.run_id(), request);
+      } catch (const OverBudget&) {
+        reply = Busy(request);
+      }
+    });
     reply.set_run_id(request.run_id());
     return reply;
   }
@@ -217,6 +291,8 @@ struct WorkerServer::Impl {
   std::vector<KeyedMap> Assemble(std::uint64_t run, const wire::WorkPackage& package,
                                  wire::MissingPatches& missing) {
     const PatchBundle bundle = DecompressBundle(package.patches(), options.limits);
+    if (!FitMaps(bundle.contents.size() * sizeof(grid::Patch)))
+      throw OverBudget("work_package: no room for its patches");
     const int n = package.slot_size();
     if (bundle.maps.size() != static_cast<std::size_t>(n))
       throw DecodeError("work_package.patches: " + std::to_string(bundle.maps.size()) +
@@ -272,6 +348,8 @@ struct WorkerServer::Impl {
     PatchBundle changed;
     std::optional<MapBounds> bounds;
     for (int i = 0; i < package.slot_size(); ++i) {
+      // Matching copies the shared patches the scan writes: a slot's worth past the budget at most.
+      if (!FitMaps()) throw OverBudget("work_package: no room for its maps");
       KeyedMap& map = maps[static_cast<std::size_t>(i)];
       const MapBounds before = BoundsOf(map.grid());
       AddResult(
@@ -298,13 +376,53 @@ struct WorkerServer::Impl {
     auto it = last_maps.find({run, slot});
     if (it == last_maps.end()) return std::nullopt;
     LastMap last = std::move(it->second);
+    last_map_bytes -= last.map.table_bytes();
     last_maps.erase(it);
     return last;
   }
 
   void PutLastMap(std::uint64_t run, std::uint32_t slot, LastMap map) {
     std::lock_guard lock(last_maps_mutex);
-    last_maps.insert_or_assign({run, slot}, std::move(map));
+    last_map_bytes += map.map.table_bytes();
+    auto [it, added] = last_maps.try_emplace({run, slot}, std::move(map));
+    if (!added) {
+      last_map_bytes -= it->second.map.table_bytes();
+      it->second = std::move(map);
+    }
+  }
+
+  // --- the map budget --------------------------------------------------------------------------
+
+  std::size_t MapBytes() {
+    std::lock_guard lock(last_maps_mutex);
+    return static_cast<std::size_t>(std::max<std::int64_t>(grid::LivePatches(), 0)) *
+               sizeof(grid::Patch) +
+           last_map_bytes + session_table_bytes;
+  }
+
+  // Within the map budget with `extra` bytes more, after dropping Stateless last maps (a cache)
+  // if needed, the run with the most first; false if there is no room all the same, and at once
+  // for more than half the budget (nobody's cache is dropped for a message that big).
+  bool FitMaps(std::size_t extra = 0) {
+    if (extra > options.budgets.map_bytes / 2) return false;
+    while (MapBytes() + extra > options.budgets.map_bytes) {
+      std::lock_guard lock(last_maps_mutex);
+      std::map<std::uint64_t, std::size_t> bytes;  // per run
+      for (const auto& [key, last] : last_maps) bytes[key.first] += last.map.table_bytes() + 1;
+      if (bytes.empty()) return false;
+      const std::uint64_t run = std::max_element(bytes.begin(), bytes.end(), [](auto& a, auto& b) {
+                                  return a.second < b.second;
+                                })->first;
+      DropLastMapsLocked(run);
+    }
+    return true;
+  }
+
+  void DropLastMapsLocked(std::uint64_t run) {
+    std::erase_if(last_maps, [&](const auto& entry) {
+      if (entry.first.first == run) last_map_bytes -= entry.second.map.table_bytes();
+      return entry.first.first == run;
+    });
   }
 
   // --- forgetting ------------------------------------------------------------------------------
@@ -313,7 +431,7 @@ struct WorkerServer::Impl {
     cache.Drop(run);
     owners.erase(run);
     std::lock_guard lock(last_maps_mutex);
-    std::erase_if(last_maps, [run](const auto& entry) { return entry.first.first == run; });
+    DropLastMapsLocked(run);
   }
 
   void Expire() {
@@ -337,9 +455,15 @@ struct WorkerServer::Impl {
       }
       it = idle ? sessions.erase(it) : std::next(it);
     }
+    // A run claimed by a message that was then refused holds nothing: it is nobody's.
+    std::erase_if(owners, [this](const auto& owner) {
+      return !sessions.contains(owner.first) && !stateless_runs.contains(owner.first);
+    });
   }
 
   WorkerOptions options;
+  // The budgets (before what holds their leases, so destroyed after it).
+  security::PeerQuota session_quota, run_quota, queue_quota, queue_bytes_quota;
   zmq::context_t context;
   // CURVE: the ZAP handler, before every CURVE socket and destroyed after them (member order).
   std::unique_ptr<security::ZapAuthenticator> zap;
@@ -349,11 +473,13 @@ struct WorkerServer::Impl {
   std::uint64_t instance;
   std::map<std::uint64_t, Session> sessions;
   std::map<std::uint64_t, Clock::time_point> stateless_runs;  // last WorkPackage of each run
-  std::map<std::uint64_t, std::string> owners;                // the key that started each run
+  std::map<std::uint64_t, Owner> owners;
+  std::atomic<std::size_t> session_table_bytes{0};
   Inbox inbox;
 
   std::mutex last_maps_mutex;
   std::map<std::pair<std::uint64_t, std::uint32_t>, LastMap> last_maps;  // (run, slot)
+  std::size_t last_map_bytes = 0;                                        // their tables
   ThreadPool pool;  // last: its threads end before what their tasks use
 };
 

@@ -17,6 +17,18 @@
 
 namespace dgmap::transport {
 
+// What a worker holds for its peers, per peer (its key) and in all (docs/SECURITY.md, "Budgets").
+// Past one, a WorkPackage or StartPackage is answered Busy and its main robot matches elsewhere.
+struct WorkerBudgets {
+  std::size_t sessions_per_peer = 4, sessions = 16;  // Stateful sessions
+  std::size_t runs_per_peer = 16, runs = 64;         // runs it keeps anything for
+  std::size_t queued_per_peer = 8, queued = 32;      // WorkPackages waiting for a thread
+  std::size_t queued_bytes = std::size_t{64} << 20;  // … their bytes, in all (half per peer)
+  // The patches alive in the process (shared ones once) and the tables of the maps it keeps:
+  // past this, Stateless last maps are dropped (the biggest run's first), then work is refused.
+  std::size_t map_bytes = std::size_t{1} << 30;
+};
+
 struct WorkerOptions {
   std::string endpoint = "tcp://*:5600";            // to bind; a port of * picks a free one
   int threads = 1;                                  // compute threads
@@ -29,6 +41,7 @@ struct WorkerOptions {
   std::chrono::milliseconds package_deadline{2000};
   // CURVE with the main robots' keys it accepts, or plaintext (docs/SECURITY.md).
   security::LinkSecurity security;
+  WorkerBudgets budgets;
 };
 
 class WorkerServer {

@@ -87,6 +87,9 @@ void WorkerSession::OnParticles(const wire::Particles& particles, Time now, Sess
     return;
   }
   const PatchBundle bundle = DecompressBundle(particles.patches(), limits_);
+  if (room_ && !room_(bundle.contents.size()))
+    throw OverBudget("particles: no room for " + std::to_string(bundle.contents.size()) +
+                     " patches");
   if (bundle.maps.size() != static_cast<std::size_t>(particles.slot_size()))
     Refuse("particles: " + std::to_string(bundle.maps.size()) + " patch tables for " +
            std::to_string(particles.slot_size()) + " slots");
@@ -161,6 +164,7 @@ void WorkerSession::ApplyIndex(const wire::IndexMessage& index, SessionOutput& o
       for (KeyedMap::Change& change : map.NameChanges(*finished_step_, slot))
         cache_->Insert(run_, change.key, std::move(change.patch), /*keep=*/false);
   std::unordered_map<std::uint32_t, KeyedMap> held;
+  std::size_t copied = 0;  // copies share their patches, not their tables: bound those
   wire::Envelope answer;
   wire::ResampleMessage& resample = *answer.mutable_resample_message();
   resample.set_next_step(index.next_step());
@@ -171,6 +175,9 @@ void WorkerSession::ApplyIndex(const wire::IndexMessage& index, SessionOutput& o
     const std::uint32_t parent =
         index.parents().empty() ? slot : index.parents(static_cast<int>(slot));
     if (auto it = maps_.find(parent); it != maps_.end()) {
+      if ((copied += it->second.table_patches()) > limits_.max_bundle_patches)
+        Refuse("an IndexMessage whose copies' tables pass " +
+               std::to_string(limits_.max_bundle_patches) + " patches");
       held.emplace(slot, it->second);
     } else {
       resample.add_missing(slot);
@@ -182,6 +189,13 @@ void WorkerSession::ApplyIndex(const wire::IndexMessage& index, SessionOutput& o
   phase_ = awaiting_.empty() ? Phase::kAwaitSensor : Phase::kAwaitParticles;
   last_resample_ = answer;
   out.push.push_back(std::move(answer));
+}
+
+std::size_t WorkerSession::table_bytes() const {
+  std::size_t bytes = 0;
+  for (const auto* maps : {&maps_, &partial_})
+    for (const auto& [slot, map] : *maps) bytes += map.table_bytes();
+  return bytes;
 }
 
 wire::Envelope WorkerSession::Ack() const {
@@ -213,6 +227,7 @@ void WorkerSession::StartStep(const wire::SensorData& sensor, Time now, SessionO
 
 matching::MatchResult WorkerSession::Compute(const SessionTask& task) {
   // Each task writes its own slot's map; nothing else changes while the step's tasks run.
+  if (room_ && !room_(0)) throw OverBudget("no room for the maps of a step");  // ends the session
   KeyedMap& map = maps_.at(task.slot);
   const filter::ScanStep step{task.step, scan_.get(), prepared_.get(), match_};
   // No naming here: the patches a scan changes are named at the next IndexMessage.

@@ -53,6 +53,11 @@ class WorkerSession {
                          double busy_seconds, Time now);
   SessionOutput Tick(Time now);  // sends results that waited kBatchAge
 
+  // Whether the process has room for `patches` more: a Particles message's contents (without
+  // room it is refused with OverBudget before they are made), or 0 before a task writes a map
+  // (without room the task throws OverBudget, which ends the session).
+  void LimitPatches(std::function<bool(std::size_t patches)> room) { room_ = std::move(room); }
+
   // The work of one task; thread-safe for distinct slots of the step being processed.
   matching::MatchResult Compute(const SessionTask& task);
 
@@ -63,6 +68,7 @@ class WorkerSession {
   std::uint32_t epoch() const { return epoch_; }
   std::uint64_t next_step() const { return step_; }
   std::size_t held() const { return maps_.size(); }
+  std::size_t table_bytes() const;  // of the maps held and being transferred
   std::size_t waiting() const { return early_.size(); }
 
  private:
@@ -96,6 +102,7 @@ class WorkerSession {
   grid::GridOptions grid_;
   PatchCache* cache_;
   std::function<wire::WorkerLoad(double)> load_;
+  std::function<bool(std::size_t)> room_;
   DecodeLimits limits_;
   Time last_heard_{};
   Time last_recover_{};

@@ -64,18 +64,22 @@ class Session : public ::testing::Test {
   Session() : cache_(std::size_t{8} << 20), session_(Make(7)) {}
 
   WorkerSession Make(std::uint64_t next_step) { return Make(next_step, cache_); }
-  static WorkerSession Make(std::uint64_t next_step, PatchCache& cache) {
+  static WorkerSession Make(std::uint64_t next_step, PatchCache& cache,
+                            const DecodeLimits& limits = {}) {
     wire::StartPackage start;
     start.set_member(kMember);
     start.set_epoch(3);
     start.set_particle_count(kParticles);
     SetOptions(start, {}, {});
     start.set_next_step(next_step);
-    return WorkerSession(99, start, At(0), cache, [](double busy) {
-      wire::WorkerLoad load;
-      load.set_busy_seconds(busy);
-      return load;
-    });
+    return WorkerSession(
+        99, start, At(0), cache,
+        [](double busy) {
+          wire::WorkerLoad load;
+          load.set_busy_seconds(busy);
+          return load;
+        },
+        limits);
   }
 
   // Index → ResampleMessage → Particles → ParticlesAck: the session holds slots 1 and 2.
@@ -270,6 +274,29 @@ TEST_F(Session, ATransferLargerThanTheCacheCompletes) {
   out = session.OnMessage(Transfer(7, 6, {1, 2}, second), At(3));
   ASSERT_EQ(out.push.size(), 1u);
   EXPECT_TRUE(out.push[0].has_particles_ack());
+  EXPECT_EQ(session.held(), 2u);
+}
+
+// An IndexMessage makes a copy of a parent's map for every slot it gives us: the copies share the
+// patches but not the tables, so their tables in all are bounded like a bundle's.
+TEST_F(Session, AnIndexMessageWhoseCopiesPassTheTableLimitIsRefusedAndChangesNothing) {
+  DecodeLimits limits;
+  limits.max_bundle_patches = 128;  // two copies of a one-patch map (an 8 x 8 table), not three
+  WorkerSession session = Make(7, cache_, limits);
+  ASSERT_EQ(session.OnMessage(Index(7), At(1)).push.size(), 1u);
+  PatchBundle bundle;
+  bundle.contents.push_back({{6, 1, 0, 0}, false, {{3, grid::Cell{1, 1, 1, 1}}}});
+  bundle.maps = {{bundle.contents[0].key}, {bundle.contents[0].key}};
+  ASSERT_TRUE(session.OnMessage(Transfer(7, 5, {1, 2}, bundle), At(2)).push[0].has_particles_ack());
+  ASSERT_EQ(session.OnMessage(Sensor(7, {}), At(3)).push.size(), 0u);  // nothing to match
+  ASSERT_EQ(session.next_step(), 8u);
+  wire::Envelope three = Index(8, {1, 1, 2, 3});
+  three.mutable_index_message()->set_owners(0, static_cast<std::int32_t>(kMember));
+  EXPECT_THROW(session.OnMessage(three, At(4)), DecodeError);
+  EXPECT_EQ(session.held(), 2u);
+  const SessionOutput out = session.OnMessage(Index(8), At(5));  // two copies fit
+  ASSERT_EQ(out.push.size(), 1u);
+  EXPECT_EQ(out.push[0].resample_message().missing_size(), 0);
   EXPECT_EQ(session.held(), 2u);
 }
 
