@@ -44,7 +44,7 @@ target_link_libraries(dgmap_app_libraries INTERFACE dgmap_transport)
 # The shared back-end suite and the robustness tests start real `dgmap worker` processes.
 dgmap_test(transport_test
   SOURCES backend_suite_test.cc budget_test.cc cli_test.cc codec_test.cc keyed_map_test.cc
-    patch_sync_test.cc fault_test.cc robustness_test.cc secure_test.cc stateful_test.cc
+    patch_sync_test.cc fault_test.cc flood_test.cc robustness_test.cc secure_test.cc stateful_test.cc
     stateless_test.cc worker_session_test.cc
   LIBS dgmap_transport dgmap_worker_process dgmap_io dgmap_fault_injection spdlog::spdlog)
 add_dependencies(transport_test dgmap)

@@ -63,25 +63,24 @@ struct WorkerServer::Impl {
         router(context, zmq::socket_type::router, "worker", RouterLimits(options.limits)),
         cache(options.cache_bytes),
         instance(FreshIdentifier()),
-        // One thread: match on the I/O thread itself, between polls (no hand-over, no wake-ups).
-        pool(options.threads > 1 ? options.threads : 0) {
+        // Never on the I/O thread: a long package (an authenticated peer may send 1,024 slots)
+        // must not keep pings and control messages waiting.
+        pool(std::max(options.threads, 1)) {
     if (zap) router.UseCurveServer(*zap, *options.security.own);
     router.Bind(options.endpoint);
     endpoint = router.LastEndpoint();
   }
 
   void Serve(const std::atomic<bool>& stop) {
-    bool ran_task = false;
     while (!stop) {
       std::vector<zmq::pollitem_t> items = {router.PollItem(), inbox.PollItem()};
       for (auto& [run, session] : sessions) items.push_back(session.sub.PollItem());
-      Poll(items, std::chrono::milliseconds(ran_task ? 0 : 10));
+      Poll(items, std::chrono::milliseconds(10));
       router.Drain([this](Frame& frame) { HandleControl(frame); });
       for (auto& [run, session] : sessions)
         session.sub.Drain([&, &session = session](Frame& frame) {
           Send(session, session.machine->OnMessage(frame.envelope, Clock::now()));
         });
-      ran_task = pool.threads() == 0 && pool.RunOne();
       inbox.RunAll();
       std::size_t tables = 0;
       for (auto& [run, session] : sessions) {

@@ -1,0 +1,243 @@
+// #16's flood: for 60 s a hostile client that holds a valid key sends maximal bundles, thousands of
+// run ids, sessions and garbage, while unauthenticated peers send garbage too. The worker must
+// answer every ping, keep its peak RSS (VmHWM) under its map budget + 256 MiB, and a real run made
+// with it meanwhile must give the classical bits. The figures are printed.
+
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <fstream>
+#include <random>
+#include <thread>
+
+#include "io/log_reader.h"
+#include "security/link_security.h"
+#include "testing/paths.h"
+#include "testing/synthetic_room.h"
+#include "transport/distributed_backend.h"
+#include "transport/link.h"
+#include "transport/test_support.h"
+
+namespace dgmap::transport {
+namespace {
+
+using namespace std::chrono_literals;
+using Clock = std::chrono::steady_clock;
+
+constexpr auto kFlood = 60s;
+constexpr int kMapsMb = 128;
+
+std::size_t PeakResidentBytes(pid_t pid) {  // VmHWM of /proc/PID/status
+  std::ifstream status("/proc/" + std::to_string(pid) + "/status");
+  std::string line;
+  while (std::getline(status, line))
+    if (line.rfind("VmHWM:", 0) == 0) return std::stoull(line.substr(6)) * 1024;
+  return 0;
+}
+
+const geometry::LaserScan& Scan() {
+  static const geometry::LaserScan scan = dgmap::testing::RoomTour(1).front().scan;
+  return scan;
+}
+
+wire::Envelope Package(int slots, const PatchBundle& bundle) {
+  wire::Envelope envelope;
+  wire::WorkPackage& package = *envelope.mutable_work_package();
+  package.set_step(1);
+  package.set_match(true);
+  for (int i = 0; i < slots; ++i) {
+    package.add_slot(static_cast<std::uint32_t>(i));
+    for (int j = 0; j < 3; ++j) package.add_predicted(0.0);
+  }
+  *package.mutable_scan() = ToProto(Scan());
+  SetOptions(package, {}, {});
+  package.set_patches(CompressBundle(bundle));
+  return envelope;
+}
+
+// The hostile client's messages, each as large as the worker's limits let it be.
+std::vector<wire::Envelope> Maximal(const DecodeLimits& limits) {
+  std::vector<wire::Envelope> kinds;
+  PatchBundle contents;  // the most patches one bundle may make, all named by its one table
+  contents.maps.resize(1);
+  for (std::size_t i = 0; i < limits.max_bundle_contents; ++i) {
+    const PatchKey key{1, 0, static_cast<std::int32_t>(i % 256),
+                       static_cast<std::int32_t>(i / 256)};
+    contents.maps[0].push_back(key);
+    contents.contents.push_back({key, false, {{1, grid::Cell{1, 1, 1, 1}}}});
+  }
+  kinds.push_back(Package(1, contents));
+  PatchBundle tables;  // 1,024 slots whose tables cover the most patches a bundle may name
+  const std::size_t per_table = limits.max_bundle_patches / 1024;  // 16 x 16
+  tables.maps.resize(1024);
+  for (auto& table : tables.maps)
+    for (std::size_t i = 0; i < per_table; ++i)
+      table.push_back({1, 0, static_cast<std::int32_t>(i % 16), static_cast<std::int32_t>(i / 16)});
+  for (const PatchKey& key : tables.maps[0]) tables.contents.push_back({key, false, {{2, {}}}});
+  kinds.push_back(Package(1024, tables));
+  wire::Envelope start;
+  start.mutable_start_package()->set_particle_count(1 << 20);
+  SetOptions(*start.mutable_start_package(), {}, {});
+  start.mutable_start_package()->set_broadcast_port(9);
+  start.mutable_start_package()->set_reply_port(9);
+  kinds.push_back(start);
+  return kinds;
+}
+
+struct Sent {
+  std::atomic<long> messages{0}, refused{0}, bytes{0};
+};
+
+// Sends until `stop`: the maximal messages and garbage, each with a new run id, never reading.
+void Hostile(zmq::context_t& context, const std::string& endpoint, const security::KeyPair* own,
+             const security::PublicKey& worker, const std::atomic<bool>& stop, Sent& sent,
+             std::uint64_t seed) {
+  zmq::socket_t socket = test::Socket(context, zmq::socket_type::dealer);
+  if (own != nullptr) security::ConfigureCurveClient(socket, *own, worker);
+  socket.connect(endpoint);
+  const std::vector<wire::Envelope> kinds = Maximal(DecodeLimits{});
+  std::mt19937_64 random(seed);
+  std::string garbage(1 << 20, '\0');
+  std::uint64_t run = seed << 32;
+  for (long i = 0; !stop; ++i) {
+    std::string bytes;
+    if (i % 4 == 3) {
+      for (char& c : garbage) c = static_cast<char>(random());
+      bytes = garbage.substr(0, random() % garbage.size());
+    } else {
+      bytes = test::Encoded(kinds[static_cast<std::size_t>(i % 4)], ++run);
+    }
+    if (socket.send(zmq::buffer(bytes), zmq::send_flags::dontwait)) {
+      ++sent.messages;
+      sent.bytes += static_cast<long>(bytes.size());
+    } else {
+      ++sent.refused;  // its queue is full (TCP flow control): the worker is not reading faster
+      std::this_thread::sleep_for(1ms);
+    }
+  }
+}
+
+// Raw bytes on TCP connections, not even ZMTP.
+void RawGarbage(int port, const std::atomic<bool>& stop) {
+  std::mt19937 random(5);
+  std::string bytes(64 * 1024, '\0');
+  while (!stop) {
+    for (char& c : bytes) c = static_cast<char>(random());
+    const int fd = socket(AF_INET, SOCK_STREAM, 0);
+    sockaddr_in address{};
+    address.sin_family = AF_INET;
+    address.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    address.sin_port = htons(static_cast<std::uint16_t>(port));
+    if (connect(fd, reinterpret_cast<sockaddr*>(&address), sizeof address) == 0) [[maybe_unused]]
+      const ssize_t written = write(fd, bytes.data(), bytes.size());
+    close(fd);
+    std::this_thread::sleep_for(50ms);
+  }
+}
+
+TEST(Flood, AWorkerUnderAMinuteOfHostileTrafficAnswersPingsWithinItsBudgetAndServesARealRun) {
+  const security::KeyPair main = security::KeyPair::Generate();
+  const security::KeyPair hostile = security::KeyPair::Generate();
+  const security::KeyPair stranger = security::KeyPair::Generate();
+  security::ThrowawayKeys keys(main, 1);
+  security::WriteKeyPair(keys.directory() / "allow" / "hostile", hostile);  // allowed, malicious
+  std::vector<std::string> extra = {"--quiet", "--threads", "1", "--maps-mb",
+                                    std::to_string(kMapsMb)};
+  for (const std::string& argument : keys.WorkerArguments(0)) extra.push_back(argument);
+  std::vector<WorkerProcess> workers;
+  workers.push_back(test::SpawnWorker(extra));
+  const std::string endpoint = workers[0].endpoint();
+  const security::PublicKey worker_key = keys.worker_key(0).public_key();
+  const std::size_t baseline = PeakResidentBytes(workers[0].pid());
+
+  zmq::context_t context;
+  std::atomic<bool> stop{false};
+  Sent by_hostile, by_stranger, by_plaintext;
+  std::thread threads[] = {
+      std::thread([&] { Hostile(context, endpoint, &hostile, worker_key, stop, by_hostile, 1); }),
+      std::thread([&] { Hostile(context, endpoint, &hostile, worker_key, stop, by_hostile, 2); }),
+      std::thread([&] { Hostile(context, endpoint, &stranger, worker_key, stop, by_stranger, 3); }),
+      std::thread([&] { Hostile(context, endpoint, nullptr, worker_key, stop, by_plaintext, 4); }),
+      std::thread([&] { RawGarbage(static_cast<int>(EndpointPort(endpoint)), stop); })};
+
+  // Pings from the real main robot's key, every 500 ms, each within 3 s.
+  int pings = 0, pongs = 0;
+  Clock::duration slowest{};
+  std::thread pinger([&] {
+    zmq::socket_t socket = test::Socket(context, zmq::socket_type::dealer);
+    security::ConfigureCurveClient(socket, main, worker_key);
+    socket.connect(endpoint);
+    for (std::uint64_t nonce = 1; !stop; ++nonce) {
+      wire::Envelope ping;
+      ping.mutable_ping()->set_nonce(nonce);
+      const auto sent = Clock::now();
+      test::SendBytes(socket, test::Encoded(ping, 42));
+      ++pings;
+      for (auto left = 3000ms; left > 0ms;
+           left = 3000ms -
+                  std::chrono::duration_cast<std::chrono::milliseconds>(Clock::now() - sent)) {
+        const auto parts = test::ReceiveParts(socket, left);
+        if (parts.empty()) break;
+        const auto pong = test::Decoded(parts.back(), 42);
+        if (pong && pong->has_pong() && pong->pong().nonce() == nonce) {
+          ++pongs;
+          slowest = std::max(slowest, Clock::now() - sent);
+          break;
+        }
+      }
+      std::this_thread::sleep_until(sent + 500ms);
+    }
+  });
+
+  // The real run, meanwhile: the first 300 Intel scans with 12 particles, Stateless over CURVE.
+  const auto start = Clock::now();
+  std::this_thread::sleep_for(5s);  // into the flood
+  io::Log log = io::ReadLog(dgmap::testing::DatasetsDir() / "intel" / "intel.orig.bag");
+  log.frames.resize(std::min<std::size_t>(log.frames.size(), 300));
+  filter::SlamOptions slam;
+  slam.filter.particles = 12;
+  filter::InProcessBackend reference;
+  const test::RunRecord classical = test::Run(reference, log.frames, slam);
+  StatelessOptions options;
+  options.endpoints = {endpoint};
+  options.security.links.own = main;
+  options.security.links.allowed = security::AllowList({{worker_key, "worker", {}}});
+  options.security.worker_keys = {worker_key};
+  nlohmann::json accounting;
+  {
+    auto backend = MakeBackend(options);
+    test::ExpectSameRun(classical, test::Run(*backend, log.frames, slam));
+    accounting = backend->AccountingJson();
+  }
+  const auto real_run = Clock::now() - start - 5s;
+  std::this_thread::sleep_until(start + kFlood);
+  const std::size_t peak = PeakResidentBytes(workers[0].pid());
+  stop = true;
+  pinger.join();
+  for (std::thread& thread : threads) thread.join();
+
+  const double matched = accounting["workers"][0].value("particles_matched", 0.0);
+  std::printf(
+      "flood: %.0f s; hostile (allowed key) sent %ld messages (%.0f MB), %ld sends held back; "
+      "unknown key %ld, plaintext %ld attempts (their handshakes fail)\n"
+      "flood: worker VmHWM %.1f MiB (at start %.1f MiB; budget %d + 256 MiB); pings %d, "
+      "answered %d, slowest %.0f ms\n"
+      "flood: the real run (300 scans, N = 12) took %.1f s: the worker matched %.0f particles, "
+      "worker_busy %.0f, worker_failures %.0f\n",
+      std::chrono::duration<double>(kFlood).count(), by_hostile.messages.load(),
+      by_hostile.bytes.load() / 1e6, by_hostile.refused.load(),
+      by_stranger.messages.load() + by_stranger.refused.load(),
+      by_plaintext.messages.load() + by_plaintext.refused.load(), peak / 1048576.0, baseline / 1048576.0, kMapsMb, pings, pongs,
+      std::chrono::duration<double, std::milli>(slowest).count(),
+      std::chrono::duration<double>(real_run).count(), matched,
+      accounting.value("worker_busy", 0.0), accounting.value("worker_failures", 0.0));
+  EXPECT_TRUE(workers[0].Alive());
+  EXPECT_GT(pings, 100);
+  EXPECT_EQ(pongs, pings);
+  EXPECT_LT(peak, (std::size_t{kMapsMb} + 256) << 20);
+  EXPECT_GT(matched, 0.0) << "the worker served the real run during the flood";
+  EXPECT_GT(by_hostile.messages.load(), 1000);
+}
+
+}  // namespace
+}  // namespace dgmap::transport
