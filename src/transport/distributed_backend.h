@@ -56,8 +56,6 @@ struct StatefulOptions : StatefulPolicy {
   std::vector<std::string> endpoints;  // workers (tcp://HOST:PORT)
   MainSecurity security;
   std::chrono::milliseconds join_wait{1500};  // Start waits this long for first Pongs
-  // The address workers connect back to; empty: the address they see our control messages from.
-  std::string advertised_host;
   DecodeLimits limits;
 };
 

@@ -86,7 +86,6 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
     container.assign(static_cast<std::size_t>(particle_count), ContainerSlot{KeyedMap(grid), {}});
     wire::StartPackage start;
     SetOptions(start, matcher, grid);
-    start.set_main_host(options.advertised_host);
     start.set_broadcast_port(EndpointPort(pub.LastEndpoint()));
     start.set_reply_port(EndpointPort(pull.LastEndpoint()));
     coordinator.emplace(static_cast<int>(controls.size()), options, accounting,

@@ -199,12 +199,6 @@ const Validator<wire::StartPackage> kStartPackage([](const wire::StartPackage& m
     Fail("start_package.particle_count = " + std::to_string(m.particle_count()));
   CheckMatcher(m.matcher());
   CheckGrid(m.grid());
-  if (m.main_host().size() > 255 ||
-      !std::all_of(m.main_host().begin(), m.main_host().end(), [](char c) {
-        return std::isalnum(static_cast<unsigned char>(c)) ||
-               std::string_view(".-:[]_").find(c) != std::string_view::npos;
-      }))
-    Fail("start_package.main_host is not a host name or address");
   if (m.broadcast_port() == 0 || m.broadcast_port() > 65535 || m.reply_port() == 0 ||
       m.reply_port() > 65535)
     Fail("start_package: invalid port");

@@ -203,8 +203,8 @@ struct WorkerServer::Impl {
     router.Send(envelope, identity);
   }
 
-  // Connects back to the address the StartPackage came from (never to a host a message names:
-  // start.main_host is ignored), as a CURVE client of the key that sent it.
+  // Connects back to the address the StartPackage came from (a message names no host), as a
+  // CURVE client of the key that sent it.
   bool StartSession(std::uint64_t run, const wire::StartPackage& start, const std::string& peer,
                     const std::string& peer_key) {
     const std::string& host = peer;
