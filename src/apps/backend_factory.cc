@@ -8,10 +8,10 @@
 #include <spdlog/spdlog.h>
 
 #include "apps/worker_process.h"
+#include "filter/threads_backend.h"
 #include "security/link_security.h"
 #include "transport/distributed_backend.h"
 #include "transport/link.h"
-#include "transport/threads_backend.h"
 #include "transport/worker_server.h"
 
 namespace dgmap::apps {
@@ -101,7 +101,7 @@ BackendHandle MakeBackend(const config::Parameters& parameters, int spawn_worker
       // from one pool), and a second thread's own arena added 2.6 MB to the peak (Intel, N = 30:
       // 93.3 MB, 90.7 MB with one arena, the same time within noise and the same bits).
       mallopt(M_ARENA_MAX, 1);
-      auto backend = std::make_unique<transport::ThreadsBackend>(distributed.local_workers);
+      auto backend = std::make_unique<filter::ThreadsBackend>(distributed.local_workers);
       const int threads = backend->threads();
       handle.accounting = [threads] {
         return nlohmann::json{{"architecture", "threads"}, {"threads", threads}};

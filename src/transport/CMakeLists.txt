@@ -1,5 +1,5 @@
 # (layer: transport) The wire format (Protocol Buffers + zstd), ZeroMQ sockets, the worker server
-# and the matching back ends that are not in-process: local threads, Stateless and Stateful.
+# and the distributed matching back ends, Stateless and Stateful.
 # Depends on filter (the MatchingBackend interface and ProcessParticle) and below.
 find_package(Protobuf REQUIRED)
 find_package(cppzmq REQUIRED)
@@ -22,16 +22,12 @@ target_link_libraries(dgmap_wire_proto PUBLIC protobuf::libprotobuf)
 add_library(dgmap_transport
   accounting.cc
   codec.cc
-  keyed_map.cc
   link.cc
-  patch_cache.cc
   patch_sync.cc
   stateful.cc
   stateful_backend.cc
   stateless.cc
   stateless_backend.cc
-  thread_pool.cc
-  threads_backend.cc
   validate.cc
   worker_server.cc
   worker_session.cc)
@@ -43,8 +39,8 @@ target_link_libraries(dgmap_app_libraries INTERFACE dgmap_transport)
 
 # The shared back-end suite and the robustness tests start real `dgmap worker` processes.
 dgmap_test(transport_test
-  SOURCES backend_suite_test.cc budget_test.cc cli_test.cc codec_test.cc keyed_map_test.cc
-    patch_sync_test.cc fault_test.cc flood_test.cc robustness_test.cc secure_test.cc stateful_test.cc
-    stateless_test.cc worker_session_test.cc
+  SOURCES backend_suite_test.cc budget_test.cc cli_test.cc codec_test.cc patch_sync_test.cc
+    fault_test.cc flood_test.cc robustness_test.cc secure_test.cc stateful_test.cc stateless_test.cc
+    worker_session_test.cc
   LIBS dgmap_transport dgmap_worker_process dgmap_io dgmap_fault_injection spdlog::spdlog)
 add_dependencies(transport_test dgmap)

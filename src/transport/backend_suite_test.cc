@@ -7,10 +7,10 @@
 #include <functional>
 #include <memory>
 
+#include "filter/threads_backend.h"
 #include "testing/synthetic_room.h"
+#include "testing/transport_support.h"
 #include "transport/distributed_backend.h"
-#include "transport/test_support.h"
-#include "transport/threads_backend.h"
 
 namespace dgmap::transport {
 namespace {
@@ -73,7 +73,7 @@ BackendKind Stateful(int workers, int local, std::vector<int> split, std::string
 std::vector<BackendKind> Kinds() {
   return {
       {"InProcess", [](const auto&) { return std::make_unique<filter::InProcessBackend>(); }},
-      {"Threads3", [](const auto&) { return std::make_unique<ThreadsBackend>(3); }},
+      {"Threads3", [](const auto&) { return std::make_unique<filter::ThreadsBackend>(3); }},
       Stateless(1, 0),
       Stateless(3, 0),
       Stateless(2, 1),

@@ -10,7 +10,7 @@
 
 #include "grid/patch_pool.h"
 #include "testing/synthetic_room.h"
-#include "transport/test_support.h"
+#include "testing/transport_support.h"
 #include "transport/worker_server.h"
 
 namespace dgmap::transport {

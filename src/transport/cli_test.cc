@@ -14,7 +14,7 @@
 
 #include "testing/paths.h"
 #include "testing/temporary_directory.h"
-#include "transport/test_support.h"
+#include "testing/transport_support.h"
 
 namespace dgmap::transport {
 namespace {

@@ -12,9 +12,9 @@
 #include "testing/processes.h"
 #include "testing/tcp_relay.h"
 #include "testing/temporary_directory.h"
+#include "testing/transport_support.h"
 #include "transport/distributed_backend.h"
 #include "transport/link.h"
-#include "transport/test_support.h"
 
 namespace dgmap::transport {
 namespace {

@@ -15,8 +15,8 @@
 #include "io/log_reader.h"
 #include "testing/paths.h"
 #include "testing/synthetic_room.h"
+#include "testing/transport_support.h"
 #include "transport/distributed_backend.h"
-#include "transport/test_support.h"
 
 namespace dgmap::transport {
 namespace {

@@ -16,9 +16,9 @@
 #include "security/link_security.h"
 #include "testing/paths.h"
 #include "testing/tcp_relay.h"
+#include "testing/transport_support.h"
 #include "transport/distributed_backend.h"
 #include "transport/link.h"
-#include "transport/test_support.h"
 #include "transport/worker_server.h"
 
 namespace dgmap::transport {

@@ -6,9 +6,9 @@
 #include <stdexcept>
 #include <unordered_set>
 
+#include "filter/thread_pool.h"
 #include "transport/link.h"
 #include "transport/stateful.h"
-#include "transport/thread_pool.h"
 
 namespace dgmap::transport {
 namespace {
@@ -280,7 +280,7 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
 
   Inbox inbox;
   bool ran_task = false;
-  ThreadPool pool;  // last: its threads end before what their tasks use
+  filter::ThreadPool pool;  // last: its threads end before what their tasks use
 };
 
 }  // namespace

@@ -3,10 +3,10 @@
 #include <algorithm>
 #include <mutex>
 
+#include "filter/thread_pool.h"
 #include "grid/patch_pool.h"
 #include "transport/link.h"
 #include "transport/stateless.h"
-#include "transport/thread_pool.h"
 
 namespace dgmap::transport {
 namespace {
@@ -438,7 +438,7 @@ class StatelessBackend final : public DistributedBackend {
 
   std::vector<bool> local_busy;
   Inbox inbox;
-  ThreadPool pool;  // last: its threads end before what their tasks use
+  filter::ThreadPool pool;  // last: its threads end before what their tasks use
 };
 
 }  // namespace

@@ -1,8 +1,8 @@
-#include "transport/threads_backend.h"
+#include "filter/threads_backend.h"
 
 #include <cassert>
 
-namespace dgmap::transport {
+namespace dgmap::filter {
 
 ThreadsBackend::ThreadsBackend(int threads)
     : pool_((threads > 0 ? threads : ThreadPool::HardwareThreads()) - 1) {}
@@ -14,17 +14,15 @@ void ThreadsBackend::Start(int particle_count, const matching::MatcherOptions& m
 }
 
 std::vector<matching::MatchResult> ThreadsBackend::ProcessParticles(
-    const filter::ScanStep& step, std::span<const filter::ParticleWork> work) {
+    const ScanStep& step, std::span<const ParticleWork> work) {
   assert(work.size() == maps_.size());
   std::vector<matching::MatchResult> results(work.size());
   pool_.ForEach(work.size(), [&](std::size_t i) {
-    results[i] = filter::ProcessParticle(maps_[i], step, work[i], matcher_);
+    results[i] = ProcessParticle(maps_[i], step, work[i], matcher_);
   });
   return results;
 }
 
-void ThreadsBackend::Resample(std::span<const int> parents) {
-  filter::ApplyParents(maps_, parents);
-}
+void ThreadsBackend::Resample(std::span<const int> parents) { ApplyParents(maps_, parents); }
 
-}  // namespace dgmap::transport
+}  // namespace dgmap::filter

@@ -1,9 +1,9 @@
-#include "transport/thread_pool.h"
+#include "filter/thread_pool.h"
 
 #include <algorithm>
 #include <atomic>
 
-namespace dgmap::transport {
+namespace dgmap::filter {
 
 ThreadPool::ThreadPool(int threads) {
   for (int i = 0; i < threads; ++i)
@@ -74,4 +74,4 @@ void ThreadPool::ForEach(std::size_t count, const std::function<void(std::size_t
   finished.wait(lock, [&] { return helping == 0; });
 }
 
-}  // namespace dgmap::transport
+}  // namespace dgmap::filter

@@ -8,19 +8,19 @@
 #include <vector>
 
 #include "filter/matching_backend.h"
-#include "transport/thread_pool.h"
+#include "filter/thread_pool.h"
 
-namespace dgmap::transport {
+namespace dgmap::filter {
 
-class ThreadsBackend final : public filter::MatchingBackend {
+class ThreadsBackend final : public MatchingBackend {
  public:
   // threads <= 0: one per hardware thread (the calling thread is one of them).
   explicit ThreadsBackend(int threads);
 
   void Start(int particle_count, const matching::MatcherOptions& matcher,
              const grid::GridOptions& grid) override;
-  std::vector<matching::MatchResult> ProcessParticles(
-      const filter::ScanStep& step, std::span<const filter::ParticleWork> work) override;
+  std::vector<matching::MatchResult> ProcessParticles(const ScanStep& step,
+                                                      std::span<const ParticleWork> work) override;
   void Resample(std::span<const int> parents) override;
   const grid::OccupancyGrid& Map(int slot) override {
     return maps_[static_cast<std::size_t>(slot)];
@@ -37,4 +37,4 @@ class ThreadsBackend final : public filter::MatchingBackend {
   std::vector<grid::OccupancyGrid> maps_;
 };
 
-}  // namespace dgmap::transport
+}  // namespace dgmap::filter
