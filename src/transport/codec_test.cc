@@ -213,6 +213,42 @@ TEST(Validate, RejectsInconsistentFields) {
   }
 }
 
+// The bounds of wire.proto's field options, checked in nested messages too: 1e999 stands for
+// infinity (a scan's range_max may be +inf, never NaN), a range with one side is finite.
+TEST(Validate, FieldOptionsBoundNestedFieldsAndAllowInfinityOnlyWhereTheySaySo) {
+  const double inf = std::numeric_limits<double>::infinity();
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  auto with = [](void (*apply)(wire::Envelope&, double), double value) {
+    wire::Envelope envelope = SamplePackage();
+    apply(envelope, value);
+    return Valid(envelope);
+  };
+  auto range_max = +[](wire::Envelope& e, double v) {
+    e.mutable_work_package()->mutable_scan()->set_range_max(v);
+  };
+  auto mount_x = +[](wire::Envelope& e, double v) {
+    e.mutable_work_package()->mutable_scan()->mutable_mount()->set_x(v);
+  };
+  auto divisor = +[](wire::Envelope& e, double v) {
+    e.mutable_work_package()->mutable_scan()->set_range_divisor(static_cast<std::uint32_t>(v));
+  };
+  EXPECT_TRUE(with(range_max, inf));
+  EXPECT_FALSE(with(range_max, nan));
+  EXPECT_TRUE(with(mount_x, -1e7));
+  EXPECT_FALSE(with(mount_x, -1e7 - 1));
+  EXPECT_FALSE(with(mount_x, inf));
+  EXPECT_FALSE(with(divisor, 2e6));  // (and its codes no longer fit: refused either way)
+  wire::Envelope reply;
+  reply.set_protocol_version(kProtocolVersion);
+  for (std::uint32_t slot : {2u, 2u})
+    AddResult(*reply.mutable_work_reply(), slot, {{0.0, 0.0, 0.0}, 0.0, -inf, 1, 1});
+  EXPECT_FALSE(Valid(reply)) << "a slot twice";
+  reply.mutable_work_reply()->set_slot(1, 3);
+  EXPECT_TRUE(Valid(reply)) << "a log-likelihood of -inf";
+  reply.mutable_work_reply()->set_score(0, nan);
+  EXPECT_FALSE(Valid(reply)) << "a NaN score";
+}
+
 TEST(Codec, BadBundlesAreRefusedBeforeTheyInflate) {
   PatchBundle bundle;
   PatchContent content;
