@@ -247,6 +247,10 @@ TEST(Validate, FieldOptionsBoundNestedFieldsAndAllowInfinityOnlyWhereTheySaySo) 
   EXPECT_TRUE(Valid(reply)) << "a log-likelihood of -inf";
   reply.mutable_work_reply()->set_score(0, nan);
   EXPECT_FALSE(Valid(reply)) << "a NaN score";
+  wire::Envelope missing;
+  missing.set_protocol_version(kProtocolVersion);
+  *missing.mutable_missing_patches()->mutable_patches() = ToProto({{4, 1, 0, 0}, {4, 1, 1, 0}});
+  EXPECT_TRUE(Valid(missing)) << "two patches written by the same slot";
 }
 
 TEST(Codec, BadBundlesAreRefusedBeforeTheyInflate) {

@@ -8,6 +8,7 @@
 #include <functional>
 #include <limits>
 #include <mutex>
+#include <stdexcept>
 #include <unordered_map>
 
 #include <spdlog/spdlog.h>
@@ -74,7 +75,8 @@ double NumberAt(const Message& m, const FieldDescriptor* field, int index) {
 void CheckMessage(const Message& m, const std::string& where, const DecodeLimits& limits);
 
 // One field against its options (wire.proto): a message field's own fields, a number's range, a
-// column's length; and a `slot` column names no slot twice.
+// column's length; and a column of particle slots names none twice (a PatchTable's `slot` column
+// is each patch's writer: many patches have the same).
 void CheckField(const Message& m, const FieldDescriptor* field, const std::string& where,
                 const DecodeLimits& limits) {
   const auto* r = m.GetReflection();
@@ -91,6 +93,7 @@ void CheckField(const Message& m, const FieldDescriptor* field, const std::strin
          std::to_string(o.GetExtension(wire::most)));
   if (o.HasExtension(wire::per_slot)) {
     const auto* slot = m.GetDescriptor()->FindFieldByName("slot");
+    if (slot == nullptr) throw std::logic_error(name + ": per_slot in a message without slots");
     const auto expected = static_cast<int>(o.GetExtension(wire::per_slot)) * r->FieldSize(m, slot);
     if (n != expected && !(o.GetExtension(wire::or_none) && n == 0))
       Fail(name + " has " + std::to_string(n) + " values, expected " + std::to_string(expected));
@@ -99,7 +102,8 @@ void CheckField(const Message& m, const FieldDescriptor* field, const std::strin
   const double largest = std::numeric_limits<double>::max();
   const double low = o.HasExtension(wire::low) ? o.GetExtension(wire::low) : -largest;
   const double high = o.HasExtension(wire::high) ? o.GetExtension(wire::high) : largest;
-  const bool slots = field->name() == "slot";
+  const bool slots = field->name() == "slot" && field->is_repeated() &&
+                     field->containing_type() != wire::PatchTable::descriptor();
   std::vector<double> values;
   for (int i = 0; (ranged || slots) && i < n; ++i)
     values.push_back(NumberAt(m, field, field->is_repeated() ? i : -1));
