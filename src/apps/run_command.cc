@@ -82,10 +82,12 @@ void Setup(CLI::App& program) {
   run->add_option("--beam-layout", arguments->beam_layout,
                   "replace every scan's beam layout (a bag's LaserScan angles, a PARAM line): "
                   "half-circle (a 180° scanner's beams by their count: odd n from -90° to +90°, "
-                  "even n centred at 180°/n) or a field of view in degrees, both ends included")
+                  "even n centred at 180°/n), a field of view in degrees, both ends included, or "
+                  "recorded (the log's own angles; without the option a bag whose scans have an "
+                  "even n over exactly 180°, a converter's guess, gets half-circle, with a warning)")
       ->check([](const std::string& value) {
         return io::ParseBeamLayout(value) ? std::string()
-                                          : "expected half-circle or degrees in (0, 360], not '" + value + "'";
+                                          : "expected half-circle, recorded or degrees in (0, 360], not '" + value + "'";
       });
   run->add_option("--odom-at-scan", arguments->odom_at_scan,
                   "odometry of a scan: interpolated (default) at its stamp, or the previous sample "

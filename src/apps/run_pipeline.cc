@@ -58,7 +58,10 @@ RunSummary RunSlam(const RunRequest& request) {
     throw config::ParameterError("--realtime: the rate must be a positive number, got " +
                                  std::to_string(*request.realtime_rate));
   io::ReadReport report;
-  io::Log log = io::ReadLog(request.log, request.read, &report);
+  io::LogReadOptions read = request.read;
+  if (request.parameters.node.keep_scan_angles && !read.bag.layout)
+    read.bag.layout = io::BeamLayoutOverride{io::BeamLayoutOverride::Kind::kRecorded, 0.0};
+  io::Log log = io::ReadLog(request.log, read, &report);
   if (request.max_scans && log.frames.size() > *request.max_scans) {
     log.frames.resize(*request.max_scans);
     if (!log.logged_poses.empty()) log.logged_poses.resize(*request.max_scans);
@@ -72,6 +75,7 @@ RunSummary RunSlam(const RunRequest& request) {
   filter::SlamSession session(request.parameters.slam, *backend.backend);
 
   RunSummary summary;
+  summary.warnings = report.warnings;
   summary.scans_read = log.frames.size();
   std::vector<double> step_ms;
   std::vector<double> processed_stamps;  // of the scans that updated the filter

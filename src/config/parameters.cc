@@ -145,6 +145,7 @@ const std::vector<Entry>& Entries() {
       Real("transform_publish_period", [](Parameters& p) -> double& { return p.node.transform_publish_period; }, 0.0),
       Real("tf_delay", [](Parameters& p) -> double& { return p.node.tf_delay; }, 0.0),
       Integer("scan_queue_size", [](Parameters& p) -> int& { return p.node.scan_queue_size; }, 1, 1000000),
+      Flag("keep_scan_angles", [](Parameters& p) -> bool& { return p.node.keep_scan_angles; }),
       // Distribution (ours).
       {"mode",
        [](Parameters& p, const std::string& value, std::string_view origin) {

@@ -28,6 +28,10 @@ struct NodeOptions {
   // Ours: scans that wait for a busy filter before the oldest is dropped (the node, and
   // `dgmap run --realtime`).
   int scan_queue_size = 100;
+  // Ours: keep every LaserScan's declared angles, even an even number of beams over exactly 180°,
+  // which no scanner reads and which the node and the bag reader otherwise lay out as a converted
+  // CARMEN log's (io::IsConvertersHalfCircleGuess; `dgmap run --beam-layout recorded`).
+  bool keep_scan_angles = false;
 };
 
 // Where the per-particle work runs (our parameters; see the README).

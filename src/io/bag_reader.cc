@@ -176,7 +176,12 @@ class BagReader : public ra::MessageVisitor {
                        std::to_string(scans_.size()) + ": angle_min or angle_increment not finite");
     }
     scan.ranges = message.ranges;
-    if (options_.layout) ApplyBeamLayout(scan, *options_.layout);
+    if (options_.layout) {
+      ApplyBeamLayout(scan, *options_.layout);
+    } else if (IsConvertersHalfCircleGuess(scan)) {
+      if (guessed_layouts_++ == 0) guessed_beams_ = scan.beam_count();
+      ApplyBeamLayout(scan, {BeamLayoutOverride::Kind::kHalfCircle, 0.0});
+    }
     const std::string frame = FrameName(message.frame_id);
     const auto known = std::find(scan_frames_.begin(), scan_frames_.end(), frame);
     scan_frame_index_.push_back(static_cast<std::size_t>(known - scan_frames_.begin()));
@@ -293,6 +298,17 @@ class BagReader : public ra::MessageVisitor {
                        options_.base_frame + " (it has: " + (seen.empty() ? "none" : seen) + ")");
     }
     report_.reordered += SortByStamp(odometry_, [](const OdometrySample& s) { return s.stamp; });
+    if (guessed_layouts_ > 0) {
+      const std::string n = std::to_string(guessed_beams_);
+      report_.warnings.push_back(
+          std::to_string(guessed_layouts_) + " of " + std::to_string(scans_.size()) + " scans on '" +
+          scan_topic_ + "' declare " + n + " beams over exactly 180° (180°/" +
+          std::to_string(guessed_beams_ - 1) +
+          " apart), which no scanner reads (a 180° scanner has an odd count, one beam straight "
+          "ahead): taken as a log converted from CARMEN FLASER lines, which carry no angles, and "
+          "laid out as such a scanner's " + n + " beams (180°/" + n +
+          " apart, centred); --beam-layout recorded keeps the declared angles");
+    }
 
     std::vector<Mount> mounts;
     for (const std::string& frame : scan_frames_) mounts.push_back(ResolveMount(frame));
@@ -331,6 +347,8 @@ class BagReader : public ra::MessageVisitor {
   std::vector<geometry::LaserScan> scans_;
   std::vector<std::string> scan_frames_;       // distinct laser frame ids
   std::vector<std::size_t> scan_frame_index_;  // per scan, into scan_frames_
+  std::size_t guessed_layouts_ = 0;  // scans laid out anew by IsConvertersHalfCircleGuess
+  std::size_t guessed_beams_ = 0;    // the first such scan's beam count
   std::vector<OdometrySample> odometry_;
   TfEdges static_edges_;
   TfEdges dynamic_edges_;

@@ -24,7 +24,9 @@ struct BagOptions {
   std::string odom_frame = "odom";
   OdometryAtScan odometry_at_scan = OdometryAtScan::kInterpolated;
   // Replaces the layout (angle_min, angle_increment) every LaserScan declares: bags converted from
-  // CARMEN logs carry their converter's guess.
+  // CARMEN logs carry their converter's guess. Unset, a scan whose layout no scanner gives (an even
+  // number of beams over exactly 180°, IsConvertersHalfCircleGuess) gets the FLASER rule
+  // (HalfCircleLayout) and the report a warning; Kind::kRecorded keeps every declared layout.
   std::optional<BeamLayoutOverride> layout;
 };
 

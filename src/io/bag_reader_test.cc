@@ -61,9 +61,8 @@ class BenchmarkDatasetTest : public ::testing::TestWithParam<DatasetPair> {
       const auto middle = std::chrono::steady_clock::now();
       CarmenOptions options;
       options.range_max = pair.bag_range_max;  // FLASER carries no range limits
-      // Nor a layout: the bags hold their converter's, 180 beams over 180°; our reader's own for
-      // 180 FLASER beams is one degree apart, centred (HalfCircleLayout).
-      options.fov = std::numbers::pi;
+      // Nor a layout: the bags declare their converter's, 180 beams over 180°, which the bag
+      // reader replaces by the FLASER rule (HalfCircleLayout) the CARMEN reader applies.
       loaded->carmen = ReadCarmenLog(directory / (pair.name + ".derived.clf.gz"), options);
       const auto end = std::chrono::steady_clock::now();
       loaded->bag_seconds = std::chrono::duration<double>(middle - start).count();
@@ -120,11 +119,16 @@ TEST_P(BenchmarkDatasetTest, BagAndDerivedCarmenLogAgree) {
   EXPECT_EQ(odometry_mismatches, 0u)
       << "worst " << worst_position << " m, " << worst_angle << " rad";
 
-  // The bag's own layout and limits, as PROVENANCE.md lists them.
+  // The bag's limits as PROVENANCE.md lists them; its declared layout (180 beams from −90° to
+  // +90°) is a converter's guess, laid out as the FLASER rule's one degree per beam, centred.
   const geometry::LaserScan& first = bag.frames.front().scan;
   EXPECT_EQ(first.beam_count(), 180u);
-  EXPECT_NEAR(first.angle_min, -std::numbers::pi / 2, 1e-6);
-  EXPECT_NEAR(first.beam_angle(179), std::numbers::pi / 2, 1e-6);
+  EXPECT_NEAR(first.angle_min, -std::numbers::pi / 2 + std::numbers::pi / 360, 1e-6);
+  EXPECT_NEAR(first.beam_angle(179), std::numbers::pi / 2 - std::numbers::pi / 360, 1e-6);
+  ASSERT_EQ(loaded.bag_report.warnings.size(), 1u);
+  EXPECT_THAT(loaded.bag_report.warnings[0],
+              HasSubstr(std::to_string(pair.scans) + " of " + std::to_string(pair.scans) +
+                        " scans on '/scan' declare 180 beams over exactly 180°"));
   EXPECT_NEAR(first.range_min, pair.bag_range_min, 1e-6);
   EXPECT_EQ(first.range_max, pair.bag_range_max);
   EXPECT_EQ(first.mount, geometry::Pose2{});
@@ -336,6 +340,16 @@ TEST_P(FixtureBagTest, BeamLayoutOverrideReplacesTheDeclaredOneBeforeMirroring) 
   ASSERT_EQ(log.frames.size(), 3u);
   EXPECT_NEAR(log.frames[0].scan.angle_min, std::numbers::pi / 2, 1e-6);
   EXPECT_NEAR(log.frames[0].scan.angle_increment, -std::numbers::pi / 4, 1e-6);
+}
+
+TEST_P(FixtureBagTest, RecordedLayoutKeepsTheDeclaredOneAndAScannersLayoutGetsNoWarning) {
+  // Five beams over 2 rad is no converter's guess: kept by default, and by kRecorded.
+  ReadReport report;
+  EXPECT_NEAR(ReadBag(path_, {}, &report).frames[0].scan.angle_increment, -0.5, 1e-6);
+  EXPECT_TRUE(report.warnings.empty());
+  BagOptions recorded;
+  recorded.layout = ParseBeamLayout("recorded");
+  EXPECT_NEAR(ReadBag(path_, recorded).frames[0].scan.angle_increment, -0.5, 1e-6);
 }
 
 TEST_P(FixtureBagTest, TiltedLaserIsRejectedAndAnUnknownFrameSitsAtTheOrigin) {

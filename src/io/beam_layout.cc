@@ -19,9 +19,19 @@ BeamAngles FieldOfViewLayout(std::size_t beams, double fov) {
   return {-fov / 2.0, fov / static_cast<double>(beams - 1)};
 }
 
+bool IsConvertersHalfCircleGuess(const geometry::LaserScan& scan) {
+  const std::size_t beams = scan.beam_count();
+  if (beams < 2 || beams % 2 != 0) return false;
+  // LaserScan carries float32 angles: π/179 as a float is off by 1e-9 rad, times 179 steps; one
+  // beam's step of difference (179° against 180°) is 0.017 rad.
+  constexpr double kTolerance = 1e-5;
+  const double span = std::abs(scan.angle_increment) * static_cast<double>(beams - 1);
+  return std::abs(span - std::numbers::pi) < kTolerance;
+}
+
 void ApplyBeamLayout(geometry::LaserScan& scan, const BeamLayoutOverride& layout) {
   const std::size_t beams = scan.beam_count();
-  if (beams < 2) return;
+  if (beams < 2 || layout.kind == BeamLayoutOverride::Kind::kRecorded) return;
   const double centre =
       scan.angle_min + 0.5 * static_cast<double>(beams - 1) * scan.angle_increment;
   const BeamAngles angles = layout.kind == BeamLayoutOverride::Kind::kHalfCircle
@@ -35,6 +45,7 @@ void ApplyBeamLayout(geometry::LaserScan& scan, const BeamLayoutOverride& layout
 
 std::optional<BeamLayoutOverride> ParseBeamLayout(const std::string& text) {
   if (text == "half-circle") return BeamLayoutOverride{BeamLayoutOverride::Kind::kHalfCircle, 0.0};
+  if (text == "recorded") return BeamLayoutOverride{BeamLayoutOverride::Kind::kRecorded, 0.0};
   double degrees = 0.0;
   const char* end = text.data() + text.size();
   const auto [rest, error] = std::from_chars(text.data(), end, degrees);

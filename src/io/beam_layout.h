@@ -28,6 +28,7 @@ struct BeamLayoutOverride {
   enum class Kind {
     kHalfCircle,   // HalfCircleLayout by the scan's beam count
     kFieldOfView,  // FieldOfViewLayout over `fov`
+    kRecorded,     // the angles the log declares, even a converter's guess (no rule, no change)
   };
   Kind kind = Kind::kHalfCircle;
   double fov = 0.0;  // radians, for kFieldOfView
@@ -39,7 +40,17 @@ struct BeamLayoutOverride {
 // and the angle its middle beam looks at (a rear-facing laser stays rear-facing).
 void ApplyBeamLayout(geometry::LaserScan& scan, const BeamLayoutOverride& layout);
 
-// Parses "half-circle" or a field of view in degrees in (0, 360]; nullopt for anything else.
+// Whether a scan's declared layout is the guess of a converter rather than a scanner's: an even
+// number of beams whose first and last lie exactly 180° apart (step π/(n−1), within float
+// precision). A 180° scanner (SICK LMS 2xx at 1°, 0.5° or 0.25°) reads an odd number of beams from
+// −90° to +90°, one of them straight ahead (181, 361, 721); 180 of its beams 1° apart span 179°.
+// No scanner mode steps by π/179 or π/359: converters of CARMEN FLASER logs (which carry no angles)
+// spread the beams over 180° because the logs say nothing. The FLASER rule, HalfCircleLayout, is
+// then the scanner's layout (bags converted from CARMEN logs; docs/ACCURACY-ANALYSIS.md).
+bool IsConvertersHalfCircleGuess(const geometry::LaserScan& scan);
+
+// Parses "half-circle", "recorded" or a field of view in degrees in (0, 360]; nullopt for anything
+// else.
 std::optional<BeamLayoutOverride> ParseBeamLayout(const std::string& text);
 
 }  // namespace dgmap::io

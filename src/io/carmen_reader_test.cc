@@ -115,6 +115,41 @@ TEST(ReadCarmenLog, BeamLayoutOverrideReplacesParamAndDeclaredLayouts) {
   EXPECT_FALSE(ParseBeamLayout("half").has_value());
 }
 
+TEST(IsConvertersHalfCircleGuess, OnlyAnEvenCountOverExactly180Degrees) {
+  const auto declared = [](std::size_t beams, double angle_increment) {
+    geometry::LaserScan scan;
+    scan.ranges.assign(beams, 1.0f);
+    scan.angle_min = -0.5 * static_cast<double>(beams - 1) * angle_increment;
+    scan.angle_increment = angle_increment;
+    return scan;
+  };
+  // The converters' guesses, as a LaserScan's float32 carries them, either direction.
+  EXPECT_TRUE(IsConvertersHalfCircleGuess(declared(180, static_cast<float>(kPi / 179))));
+  EXPECT_TRUE(IsConvertersHalfCircleGuess(declared(360, -static_cast<float>(kPi / 359))));
+  // Scanners: SICK LMS 2xx at 1° and 0.5° (181, 361 over 180°), 180 of its beams at 1° (179°),
+  // a Hokuyo UTM-30LX (1081 over 270°), four beams 1° apart.
+  EXPECT_FALSE(IsConvertersHalfCircleGuess(declared(181, kPi / 180)));
+  EXPECT_FALSE(IsConvertersHalfCircleGuess(declared(361, kPi / 360)));
+  EXPECT_FALSE(IsConvertersHalfCircleGuess(declared(180, kPi / 180)));
+  EXPECT_FALSE(IsConvertersHalfCircleGuess(declared(1081, 1.5 * kPi / 1080)));
+  EXPECT_FALSE(IsConvertersHalfCircleGuess(declared(4, kPi / 180)));
+  // 180 beams over 180.01°: no guess (the tolerance is far below one step's worth).
+  EXPECT_FALSE(IsConvertersHalfCircleGuess(declared(180, kPi * (1 + 1e-4) / 179)));
+}
+
+TEST(ApplyBeamLayout, RecordedChangesNothing) {
+  geometry::LaserScan scan;
+  scan.ranges.assign(180, 1.0f);
+  scan.angle_min = -kPi / 2;
+  scan.angle_increment = kPi / 179;
+  const std::optional<BeamLayoutOverride> recorded = ParseBeamLayout("recorded");
+  ASSERT_TRUE(recorded.has_value());
+  EXPECT_EQ(recorded->kind, BeamLayoutOverride::Kind::kRecorded);
+  ApplyBeamLayout(scan, *recorded);
+  EXPECT_EQ(scan.angle_min, -kPi / 2);
+  EXPECT_EQ(scan.angle_increment, kPi / 179);
+}
+
 TEST(ApplyBeamLayout, KeepsTheDirectionAndTheMiddleBeam) {
   // A clockwise, rear-facing scanner declared over 180° becomes a clockwise rear-facing one.
   geometry::LaserScan scan;

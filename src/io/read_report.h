@@ -21,6 +21,9 @@ struct ReadReport {
   std::size_t reordered = 0;
   // Choices made on the caller's behalf, in plain words (applied PARAM lines, the mount used, …).
   std::vector<std::string> notes;
+  // Choices that change what the input says and that a user should see (dgmap run prints them):
+  // a bag's beam layout replaced by the FLASER rule (IsConvertersHalfCircleGuess).
+  std::vector<std::string> warnings;
 };
 
 }  // namespace dgmap::io

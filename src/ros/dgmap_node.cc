@@ -160,6 +160,7 @@ std::vector<Parameter> ReadPrivateParameters(const ros::NodeHandle& private_nh,
           "unknown ROS parameter " + full_name +
           " (dgmap_node takes slam_gmapping's parameters, mode, workers, local_workers, "
           "spawn_workers, split, secret_key, insecure, seed, trajectory_file, scan_queue_size, "
+          "keep_scan_angles, "
           "tf_timeout, worker_program)");
     }
   }

@@ -9,6 +9,7 @@
 #include "config/parameters.h"
 #include "eval/trajectory_io.h"
 #include "filter/slam_session.h"
+#include "io/beam_layout.h"
 #include "io/map_writer.h"
 #include "matching/scan_matcher.h"
 
@@ -67,6 +68,7 @@ struct SlamBridge::Impl {
   std::vector<std::shared_ptr<const geometry::LaserScan>> processed_scans;
   double last_stamp = 0.0;
   Pose2D map_to_odom;
+  bool warned_guessed_layout = false;  // the first scan laid out by the FLASER rule was reported
 };
 
 SlamBridge::SlamBridge(const std::vector<Parameter>& parameters, const BridgeOptions& options)
@@ -103,6 +105,10 @@ StepReport SlamBridge::Add(const ScanInput& input, const LaserMount& mount,
   scan.range_min = input.range_min;
   scan.range_max = input.range_max;
   scan.ranges = input.ranges;
+  // A converted CARMEN log's guess, as the bag reader lays it out (io::IsConvertersHalfCircleGuess).
+  const bool guessed =
+      !impl_->parameters.node.keep_scan_angles && io::IsConvertersHalfCircleGuess(scan);
+  if (guessed) io::ApplyBeamLayout(scan, {io::BeamLayoutOverride::Kind::kHalfCircle, 0.0});
   scan.mount = {mount.pose.x, mount.pose.y, mount.pose.theta};
   if (mount.upside_down) geometry::MirrorUpsideDown(scan);
   frame.odometry = {odometry.x, odometry.y, odometry.theta};
@@ -110,6 +116,14 @@ StepReport SlamBridge::Add(const ScanInput& input, const LaserMount& mount,
   const filter::StepOutcome outcome = impl_->session->Add(frame);
   impl_->last_stamp = input.stamp;
   StepReport report;
+  if (guessed && !impl_->warned_guessed_layout) {
+    impl_->warned_guessed_layout = true;
+    report.warnings.push_back(
+        "the scans declare " + std::to_string(input.ranges.size()) +
+        " beams over exactly 180°, which no scanner reads (a 180° scanner has an odd count): taken "
+        "as a log converted from CARMEN FLASER lines and laid out as such a scanner's (180°/" +
+        std::to_string(input.ranges.size()) + " apart, centred); keep_scan_angles keeps them");
+  }
   report.processed = outcome.processed;
   report.resampled = outcome.resampled;
   report.neff = outcome.neff;

@@ -359,5 +359,30 @@ TEST(SlamBridge, TheScanQueueSizeIsAParameterOfDgmapRunToo) {
   EXPECT_THROW(SlamBridge({{"scan_queue_size", "0", "test"}}), std::runtime_error);
 }
 
+// A converted CARMEN log played into the node (180 beams declared over exactly 180°) is laid out
+// as the bag reader lays it out, with one warning; keep_scan_angles keeps the declared angles.
+TEST(SlamBridge, AConvertersLayoutIsLaidOutAsTheBagReaderDoesUnlessKeptOnRequest) {
+  ScanInput input;
+  input.angle_min = static_cast<float>(-pi / 2);
+  input.angle_increment = static_cast<float>(pi / 179);
+  input.range_min = 0.1f;
+  input.range_max = 50.0f;
+  input.ranges.assign(180, 2.0f);
+  const auto warnings = [&](const std::vector<Parameter>& parameters) {
+    SlamBridge bridge(parameters);
+    std::vector<std::string> all;
+    for (int i = 0; i < 3; ++i) {
+      input.stamp = 1.0 + i;
+      const StepReport report = bridge.Add(input, {}, {0.1 * i, 0.0, 0.0});
+      all.insert(all.end(), report.warnings.begin(), report.warnings.end());
+    }
+    return all;
+  };
+  const std::vector<std::string> guessed = warnings({});
+  ASSERT_EQ(guessed.size(), 1u);
+  EXPECT_NE(guessed[0].find("180 beams over exactly 180°"), std::string::npos) << guessed[0];
+  EXPECT_TRUE(warnings({{"keep_scan_angles", "true", "test"}}).empty());
+}
+
 }  // namespace
 }  // namespace dgmap::rosnode
