@@ -41,6 +41,10 @@ enum class BetweenUpdates {
 
 struct TrajectoryOptions {
   BetweenUpdates between_updates = BetweenUpdates::kMatched;
+  // kMatched: the odometry between consecutive scans is weighed in the smoothing with the motion
+  // model's standard deviations times this factor (1: the model's; larger trusts the matches more
+  // where the scans constrain the pose; along a direction no scan pins, the odometry still decides).
+  double matched_odometry_noise = 1.0;
   friend bool operator==(const TrajectoryOptions&, const TrajectoryOptions&) = default;
 };
 

@@ -190,8 +190,15 @@ void SlamSession::MatchInterval(std::size_t interval, std::span<const Trajectory
     const std::size_t index = frames[i]->frame - first;
     matches[index] = MatchBetweenUpdates(local, spread[index].mean, frames[i]->scan, options.matcher);
   });
+  MotionModelOptions odometry_noise = options.motion;
+  if (const double scale = options.trajectory.matched_odometry_noise; scale != 1.0) {
+    odometry_noise.srr *= scale;
+    odometry_noise.srt *= scale;
+    odometry_noise.str *= scale;
+    odometry_noise.stt *= scale;
+  }
   const std::vector<geometry::Pose2> smoothed = SmoothInterval(std::span(odometry_).subspan(first, count), spread,
-                                                               matches, end == nullptr, options.motion);
+                                                               matches, end == nullptr, odometry_noise);
   for (std::size_t index = 1; index < (end ? count - 1 : count); ++index)
     offsets[first + index] = geometry::Relative(spread[index].mean, smoothed[index]);
 }

@@ -151,6 +151,36 @@ TEST(SlamSessionTrajectory, ModesAgreeOnProcessedFramesAndImproveTheFramesBetwee
   }
 }
 
+// matched_odometry_noise weighs the odometry in kMatched's smoothing: the filter (the processed
+// frames) stays the same bits and the frames between move. This drive's odometry wobbles by up to
+// 0.6° a frame, within the motion model's stt · dθ (about 1°): trusting it less than the model
+// says makes the headings worse, as in the simulator (docs/ACCURACY-ANALYSIS.md).
+TEST(SlamSessionTrajectory, MatchedOdometryNoiseMovesOnlyTheFramesBetweenUpdates) {
+  const Drive drive = RoomDrive(150);
+  const auto run = [&](double noise) {
+    SlamOptions options = Options(BetweenUpdates::kMatched);
+    options.trajectory.matched_odometry_noise = noise;
+    InProcessBackend backend;
+    SlamSession session(options, backend);
+    for (const geometry::SensorFrame& frame : drive.frames) session.Add(frame);
+    return session.BestTrajectory();
+  };
+  const auto model = run(1.0), looser = run(4.0);
+  ASSERT_EQ(model.size(), looser.size());
+  int moved = 0;
+  for (std::size_t i = 0; i < model.size(); ++i) {
+    ASSERT_EQ(model[i].processed, looser[i].processed);
+    if (model[i].processed) EXPECT_EQ(model[i].pose, looser[i].pose) << i;
+    else moved += !(model[i].pose == looser[i].pose);
+  }
+  EXPECT_GT(moved, 50);
+  const RelationErrors by_model = Errors(drive, model, 1), by_looser = Errors(drive, looser, 1);
+  std::printf("frames 1 apart: mean rotation error at noise 1: %.3f°, at 4: %.3f°\n",
+              by_model.mean_rotation * 180 / std::numbers::pi,
+              by_looser.mean_rotation * 180 / std::numbers::pi);
+  EXPECT_GT(by_looser.mean_rotation, by_model.mean_rotation);
+}
+
 TEST(SlamSessionTrajectory, SameInputSameBitsInEveryMode) {
   const Drive drive = RoomDrive(60);
   for (const BetweenUpdates mode :
