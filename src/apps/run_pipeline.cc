@@ -1,5 +1,6 @@
 #include "apps/run_pipeline.h"
 
+#include <malloc.h>
 #include <sys/resource.h>
 
 #include <atomic>
@@ -15,6 +16,7 @@
 #include "eval/metric.h"
 #include "eval/trajectory_io.h"
 #include "filter/slam_session.h"
+#include "grid/patch_pool.h"
 #include "io/carmen_writer.h"
 #include "io/map_writer.h"
 
@@ -164,6 +166,12 @@ RunSummary RunSlam(const RunRequest& request) {
   summary.slam_seconds = slam_seconds;
   const auto slam_done = Clock::now();
   const double peak_memory_slam = PeakMemoryMegabytes();
+  // The particle maps are done with: freed, with the pool's idle blocks and the allocator's free
+  // pages given back to the system, so that the outputs below (the trajectory, the map and its
+  // image, large allocations of their own) do not raise the peak (Intel, N = 30, by 2.2 MiB).
+  backend.backend->ReleaseMaps();
+  grid::ReleaseIdlePatchBlocks();
+  malloc_trim(0);
 
   // Outputs: the trajectory first (cheapest and most valuable), then the map, the log, the stats.
   std::vector<io::StampedPose> trajectory;

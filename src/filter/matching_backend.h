@@ -57,6 +57,12 @@ class MatchingBackend {
   virtual void ForEach(std::size_t count, const std::function<void(std::size_t)>& body) {
     for (std::size_t i = 0; i < count; ++i) body(i);
   }
+
+  // After the last step, when only outputs follow (they come from the scans along the best
+  // trajectory, not from the particle maps): a back end that holds the maps in this process frees
+  // them, so that the output map reuses their memory instead of adding to the peak. Map() must not
+  // be called afterwards.
+  virtual void ReleaseMaps() {}
 };
 
 // The pure per-particle function every back end runs: match (if asked) and register.
@@ -72,6 +78,7 @@ class InProcessBackend final : public MatchingBackend {
                                                       std::span<const ParticleWork> work) override;
   void Resample(std::span<const int> parents) override;
   const grid::OccupancyGrid& Map(int slot) override { return maps_[static_cast<std::size_t>(slot)]; }
+  void ReleaseMaps() override { maps_ = {}; }
 
  protected:
   matching::MatcherOptions matcher_;

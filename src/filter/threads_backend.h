@@ -28,6 +28,7 @@ class ThreadsBackend final : public MatchingBackend {
   void ForEach(std::size_t count, const std::function<void(std::size_t)>& body) override {
     pool_.ForEach(count, body);
   }
+  void ReleaseMaps() override { maps_ = {}; }
 
   int threads() const { return pool_.threads() + 1; }
 

@@ -45,6 +45,14 @@ class PatchBlocks {
     }
     return New();
   }
+  // Gives every idle block back to the system.
+  static void ReleaseIdle() {
+    if (Gone()) return;
+    PatchBlocks& pool = Instance();
+    std::lock_guard lock(pool.mutex_);
+    for (void* block : pool.free_) Delete(block);
+    pool.free_.clear();
+  }
   static void Give(void* block) {
     live.fetch_sub(1, std::memory_order_relaxed);
     if (!Gone()) {
@@ -89,6 +97,10 @@ struct PatchDeleter {
 inline std::int64_t LivePatches() {
   return detail::PatchBlocks::live.load(std::memory_order_relaxed);
 }
+
+// Gives the free list's idle blocks back to the system allocator (after a run, when the maps are
+// gone and what follows allocates other sizes).
+inline void ReleaseIdlePatchBlocks() { detail::PatchBlocks::ReleaseIdle(); }
 
 // An empty patch, or a copy of `original`. (If the control block cannot be allocated, shared_ptr
 // calls the deleter, which returns the block.)

@@ -110,6 +110,19 @@ Matrix3 RotateCovariance(const Matrix3& a, double theta) {
   return m;
 }
 
+namespace {
+
+// hypot(dx, dy) > limit, with hypot (a libm call) only where the squared distance is within
+// rounding of the limit's square: the same answer, a fraction of the cost.
+bool Farther(double dx, double dy, double limit) {
+  const double squared = dx * dx + dy * dy, limit_squared = limit * limit;
+  if (squared > limit_squared * (1.0 + 1e-9)) return true;
+  if (squared < limit_squared * (1.0 - 1e-9)) return false;
+  return std::hypot(dx, dy) > limit;
+}
+
+}  // namespace
+
 Matrix3 SurfaceInformation(const PreparedScan& scan, const MatcherOptions& options) {
   // Endpoints in the robot frame, NaN for beams that are not matched.
   const std::size_t count = scan.beams.size();
@@ -128,20 +141,24 @@ Matrix3 SurfaceInformation(const PreparedScan& scan, const MatcherOptions& optio
     const geometry::Point2 p = points[i];
     if (std::isnan(p.x)) continue;
     double sx = 0.0, sy = 0.0;
-    std::vector<geometry::Point2> near;
+    // (On the stack: a heap vector here was 630 allocations per scan, which the matching threads
+    // contended for in one malloc arena.)
+    geometry::Point2 near[2 * kNeighbours + 1];
+    std::size_t near_count = 0;
     for (int k = -kNeighbours; k <= kNeighbours; ++k) {
       const std::ptrdiff_t j = static_cast<std::ptrdiff_t>(i) + k;
       if (j < 0 || j >= static_cast<std::ptrdiff_t>(count)) continue;
       const geometry::Point2 q = points[static_cast<std::size_t>(j)];
-      if (std::isnan(q.x) || std::hypot(q.x - p.x, q.y - p.y) > kGate) continue;
-      near.push_back(q);
+      if (std::isnan(q.x) || Farther(q.x - p.x, q.y - p.y, kGate)) continue;
+      near[near_count++] = q;
       sx += q.x;
       sy += q.y;
     }
-    if (near.size() < 3) continue;
-    const double mx = sx / static_cast<double>(near.size()), my = sy / static_cast<double>(near.size());
+    if (near_count < 3) continue;
+    const double mx = sx / static_cast<double>(near_count), my = sy / static_cast<double>(near_count);
     double cxx = 0.0, cxy = 0.0, cyy = 0.0;
-    for (const geometry::Point2& q : near) {
+    for (std::size_t n = 0; n < near_count; ++n) {
+      const geometry::Point2& q = near[n];
       cxx += (q.x - mx) * (q.x - mx);
       cxy += (q.x - mx) * (q.y - my);
       cyy += (q.y - my) * (q.y - my);

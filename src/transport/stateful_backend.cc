@@ -125,6 +125,12 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
     return container[static_cast<std::size_t>(slot)].map.grid();
   }
 
+  // The main robot's other matching (the scans between updates) on the local threads, if any.
+  void ForEach(std::size_t count, const std::function<void(std::size_t)>& body) override {
+    if (pool.threads() == 0) return filter::MatchingBackend::ForEach(count, body);
+    pool.ForEach(count, body);
+  }
+
   nlohmann::json AccountingJson() const override {
     nlohmann::json json = accounting.ToJson();
     json["run_id"] = run_id_;

@@ -158,6 +158,12 @@ class StatelessBackend final : public DistributedBackend {
     return json;
   }
 
+  // The main robot's other matching (the scans between updates) on the local threads, if any.
+  void ForEach(std::size_t count, const std::function<void(std::size_t)>& body) override {
+    if (pool.threads() == 0) return filter::MatchingBackend::ForEach(count, body);
+    pool.ForEach(count, body);
+  }
+
   std::uint64_t run_id() const override { return run_id_; }
 
  private:
