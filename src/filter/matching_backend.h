@@ -63,6 +63,20 @@ class MatchingBackend {
   // them, so that the output map reuses their memory instead of adding to the peak. Map() must not
   // be called afterwards.
   virtual void ReleaseMaps() {}
+
+  // Runs job where it does not hold up the steps: the main robot's work that no step waits for
+  // (the scans between updates). By default at once, here, with this back end's ForEach; a back
+  // end whose ProcessParticles waits for other computers runs it meanwhile on a thread of its own,
+  // at idle priority, with a ForEach in that thread, so that the main robot's CPU does that work
+  // while its helpers match and never delays a step with it. Jobs may run concurrently with each
+  // other and with the steps. WaitBackground returns when every job given so far is done, and
+  // rethrows what one threw.
+  using ForEachBody = std::function<void(std::size_t)>;
+  using ForEachFunction = std::function<void(std::size_t, const ForEachBody&)>;
+  virtual void Background(std::function<void(const ForEachFunction&)> job) {
+    job([this](std::size_t count, const ForEachBody& body) { ForEach(count, body); });
+  }
+  virtual void WaitBackground() {}
 };
 
 // The pure per-particle function every back end runs: match (if asked) and register.

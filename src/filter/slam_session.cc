@@ -14,6 +14,14 @@ SlamSession::SlamSession(const SlamOptions& options, MatchingBackend& backend)
     laser_odometry_.emplace(options.laser_odometry, options.motion, options.matcher, options.grid);
 }
 
+SlamSession::~SlamSession() {
+  try {
+    backend_.WaitBackground();
+  } catch (...) {
+    // The job's failure is the caller's only through FinishBackground; here it is too late.
+  }
+}
+
 StepOutcome SlamSession::Add(const geometry::SensorFrame& input) {
   // The odometry the filter and the outputs see: the input's, re-anchored after every jump.
   const Reanchoring odometry = Reanchor(input.odometry);
@@ -130,17 +138,27 @@ std::vector<StampedFramePose> SlamSession::BestTrajectory() const {
 
   // The intervals matched during the run keep their matched poses relative to the spread ones; the
   // last ones, which too few updates followed, are matched now.
+  backend_.WaitBackground();
   std::vector<geometry::Pose2> offsets = match_offsets_;
+  for (const std::vector<IntervalWork>& batch : in_flight_)
+    for (const IntervalWork& work : batch) ApplyInterval(work, offsets);
   const std::size_t from = next_interval_ >= kMatchWindow ? next_interval_ - kMatchWindow : 0;
-  for (std::size_t interval = next_interval_; interval < corrected.size(); ++interval)
-    MatchInterval(interval, std::span(corrected).subspan(from), from, offsets);
+  for (std::size_t interval = next_interval_; interval < corrected.size(); ++interval) {
+    IntervalWork work = PrepareInterval(interval, std::span(corrected).subspan(from), from);
+    MatchInterval(work, [this](std::size_t count, const MatchingBackend::ForEachBody& body) {
+      backend_.ForEach(count, body);
+    });
+    ApplyInterval(work, offsets);
+  }
   for (std::size_t frame = 0; frame < poses.size(); ++frame)
     if (!poses[frame].processed) poses[frame].pose = geometry::Compose(poses[frame].pose, offsets[frame]);
   return poses;
 }
 
 void SlamSession::MatchReadyIntervals() {
+  if (in_flight_.size() >= kMaxBackgroundBatches) FinishBackground();
   const std::size_t updates = processed_frames_.size();
+  std::vector<IntervalWork> batch;
   while (next_interval_ + kMatchWindow + 2 <= updates) {
     // The best particle's latest poses back to the interval's first map scan: few, whatever the
     // log's length.
@@ -149,46 +167,64 @@ void SlamSession::MatchReadyIntervals() {
     const TrajectoryNode* node = filter_.particles()[static_cast<std::size_t>(filter_.best_particle())].trajectory.get();
     for (std::size_t index = updates; index-- > from; node = node->parent()) window.push_back({node->frame(), node->pose()});
     std::reverse(window.begin(), window.end());
-    MatchInterval(next_interval_, window, from, match_offsets_);
+    batch.push_back(PrepareInterval(next_interval_, window, from));
     ++next_interval_;
     const std::size_t done = processed_frames_[next_interval_];
     while (!pending_.empty() && pending_.front().frame < done) pending_.pop_front();
   }
+  if (batch.empty()) return;
+  // The job touches only its batch (and the immutable options and processed scans) until
+  // FinishBackground.
+  std::vector<IntervalWork>* const work = &in_flight_.emplace_back(std::move(batch));
+  backend_.Background([this, work](const MatchingBackend::ForEachFunction& for_each) {
+    for (IntervalWork& interval : *work) MatchInterval(interval, for_each);
+  });
 }
 
-void SlamSession::MatchInterval(std::size_t interval, std::span<const TrajectoryPoint> window,
-                                std::size_t window_first, std::vector<geometry::Pose2>& offsets) const {
-  const SlamOptions& options = filter_.options();
+void SlamSession::FinishBackground() {
+  backend_.WaitBackground();
+  for (const std::vector<IntervalWork>& batch : in_flight_)
+    for (const IntervalWork& work : batch) ApplyInterval(work, match_offsets_);
+  in_flight_.clear();
+}
+
+SlamSession::IntervalWork SlamSession::PrepareInterval(std::size_t interval, std::span<const TrajectoryPoint> window,
+                                                       std::size_t window_first) const {
   assert(interval >= window_first && interval - window_first < window.size());
   const TrajectoryPoint& start = window[interval - window_first];
   const TrajectoryPoint* end = interval + 1 - window_first < window.size() ? &window[interval + 1 - window_first] : nullptr;
-  const std::size_t first = start.frame;
+  IntervalWork work;
+  work.first = start.frame;
   const std::size_t last = end ? end->frame : stamps_.size() - 1;
-  // The frames of the interval whose scans were kept.
-  std::vector<const PendingScan*> frames;
+  work.start = start.pose;
+  if (end) work.end = end->pose;
+  work.odometry.assign(odometry_.begin() + static_cast<std::ptrdiff_t>(work.first),
+                       odometry_.begin() + static_cast<std::ptrdiff_t>(last + 1));
   for (const PendingScan& pending : pending_)
-    if (pending.frame > first && pending.frame < last + (end ? 0 : 1)) frames.push_back(&pending);
-  if (frames.empty()) return;
-
-  const std::size_t count = last - first + 1;
-  const auto spread = SpreadInterval(std::span(odometry_).subspan(first, count), start.pose,
-                                     end ? &end->pose : nullptr, options.motion);
+    if (pending.frame > work.first && pending.frame < last + (end ? 0 : 1)) work.frames.push_back(pending);
+  if (work.frames.empty()) return work;
   // The processed scans around it: kMatchWindow before its start, kMatchWindow + 1 after.
   const std::size_t map_first = interval >= kMatchWindow ? interval - kMatchWindow : 0;
   const std::size_t map_end = std::min(window_first + window.size(), interval + kMatchWindow + 2);
-  std::vector<geometry::Pose2> map_poses;
-  std::vector<const geometry::LaserScan*> map_scans;
   for (std::size_t k = std::max(map_first, window_first); k < map_end; ++k) {
-    map_poses.push_back(window[k - window_first].pose);
-    map_scans.push_back(&processed_scans_[k]);
+    work.map_poses.push_back(window[k - window_first].pose);
+    work.map_scans.push_back(&processed_scans_[k]);
   }
-  const grid::OccupancyGrid local = LocalMap(map_poses, map_scans, options.matcher, options.grid);
+  return work;
+}
+
+void SlamSession::MatchInterval(IntervalWork& work, const MatchingBackend::ForEachFunction& for_each) const {
+  if (work.frames.empty()) return;
+  const SlamOptions& options = filter_.options();
+  const std::size_t count = work.odometry.size();
+  const auto spread = SpreadInterval(work.odometry, work.start, work.end ? &*work.end : nullptr, options.motion);
+  const grid::OccupancyGrid local = LocalMap(work.map_poses, work.map_scans, options.matcher, options.grid);
   // Each frame on its own (on the matching threads when the back end has them), then all of them
   // with the odometry between them.
   std::vector<FrameMatch> matches(count);
-  backend_.ForEach(frames.size(), [&](std::size_t i) {
-    const std::size_t index = frames[i]->frame - first;
-    matches[index] = MatchBetweenUpdates(local, spread[index].mean, frames[i]->scan, options.matcher);
+  for_each(work.frames.size(), [&](std::size_t i) {
+    const std::size_t index = work.frames[i].frame - work.first;
+    matches[index] = MatchBetweenUpdates(local, spread[index].mean, work.frames[i].scan, options.matcher);
   });
   MotionModelOptions odometry_noise = options.motion;
   if (const double scale = options.trajectory.matched_odometry_noise; scale != 1.0) {
@@ -197,10 +233,18 @@ void SlamSession::MatchInterval(std::size_t interval, std::span<const Trajectory
     odometry_noise.str *= scale;
     odometry_noise.stt *= scale;
   }
-  const std::vector<geometry::Pose2> smoothed = SmoothInterval(std::span(odometry_).subspan(first, count), spread,
-                                                               matches, end == nullptr, odometry_noise);
-  for (std::size_t index = 1; index < (end ? count - 1 : count); ++index)
-    offsets[first + index] = geometry::Relative(spread[index].mean, smoothed[index]);
+  const std::vector<geometry::Pose2> smoothed =
+      SmoothInterval(work.odometry, spread, matches, !work.end, odometry_noise);
+  work.offsets.assign(count, geometry::Pose2{});
+  for (std::size_t index = 1; index < (work.end ? count - 1 : count); ++index)
+    work.offsets[index] = geometry::Relative(spread[index].mean, smoothed[index]);
+}
+
+void SlamSession::ApplyInterval(const IntervalWork& work, std::vector<geometry::Pose2>& offsets) {
+  if (work.offsets.empty()) return;
+  const std::size_t count = work.odometry.size();
+  for (std::size_t index = 1; index < (work.end ? count - 1 : count); ++index)
+    offsets[work.first + index] = work.offsets[index];
 }
 
 grid::OccupancyGrid SlamSession::BuildMap() const {

@@ -23,6 +23,10 @@ struct StampedFramePose {
 class SlamSession {
  public:
   SlamSession(const SlamOptions& options, MatchingBackend& backend);
+  // Waits for the between-update matching the back end may still run (MatchingBackend::Background).
+  ~SlamSession();
+  SlamSession(const SlamSession&) = delete;
+  SlamSession& operator=(const SlamSession&) = delete;
 
   // Adds the next frame. A frame whose odometry lies more than kOdometryJumpLimit from the
   // previous frame's is taken as an odometry reset or a corrupt sample: the filter sees no motion
@@ -73,14 +77,32 @@ class SlamSession {
     geometry::LaserScan scan;
   };
 
-  // BetweenUpdates::kMatched: matches the frames of interval `interval` (between updates interval
-  // and interval + 1; the last one is open) against the processed scans around it at the poses
-  // `window` (the best trajectory's, processed scans window_first …), as offsets from their spread
-  // poses, into offsets[frame].
-  void MatchInterval(std::size_t interval, std::span<const TrajectoryPoint> window, std::size_t window_first,
-                     std::vector<geometry::Pose2>& offsets) const;
-  // Matches every interval that has kMatchWindow updates after it, and forgets its scans.
+  // BetweenUpdates::kMatched: what matching the frames of one interval (between two updates; the
+  // last one is open) needs, owned, so that it can run while the filter goes on, and its result:
+  // for every frame of the interval its matched pose relative to its spread pose.
+  struct IntervalWork {
+    std::size_t first = 0;                  // the frame of the interval's first update
+    std::vector<geometry::Pose2> odometry;  // frames first … last
+    geometry::Pose2 start;
+    std::optional<geometry::Pose2> end;     // the next update's pose; none when open
+    std::vector<geometry::Pose2> map_poses;  // the processed scans around it, at the window's poses
+    std::vector<const geometry::LaserScan*> map_scans;  // into processed_scans_ (a deque: stable)
+    std::vector<PendingScan> frames;         // the interval's frames whose scans were kept
+    std::vector<geometry::Pose2> offsets;    // the result, index 0 = frame `first`
+  };
+  // The work of interval `interval` (between updates interval and interval + 1) at the poses
+  // `window` (the best trajectory's, processed scans window_first …).
+  IntervalWork PrepareInterval(std::size_t interval, std::span<const TrajectoryPoint> window,
+                               std::size_t window_first) const;
+  // Fills work.offsets, matching the frames with for_each; touches nothing else of the session
+  // (it may run on another thread).
+  void MatchInterval(IntervalWork& work, const MatchingBackend::ForEachFunction& for_each) const;
+  static void ApplyInterval(const IntervalWork& work, std::vector<geometry::Pose2>& offsets);
+  // Hands every interval that has kMatchWindow updates after it to the back end's Background as
+  // one batch, and forgets its scans. FinishBackground waits for the batches and applies them to
+  // match_offsets_.
   void MatchReadyIntervals();
+  void FinishBackground();
 
   // The input odometry re-anchored after jumps (see Add), and the step dropped as a jump or 0.
   struct Reanchoring {
@@ -97,7 +119,7 @@ class SlamSession {
   std::vector<double> stamps_;
   // The odometry the filter took: the input's (re-anchored), or the laser odometry's.
   std::vector<geometry::Pose2> odometry_;
-  std::vector<geometry::LaserScan> processed_scans_;  // in processing order
+  std::deque<geometry::LaserScan> processed_scans_;  // in processing order
   std::vector<std::uint64_t> processed_frames_;
   // BetweenUpdates::kMatched: the scans of the frames after the first unmatched interval, and for
   // every frame of the matched intervals its matched pose relative to its spread pose (identity
@@ -105,6 +127,10 @@ class SlamSession {
   std::deque<PendingScan> pending_;
   std::vector<geometry::Pose2> match_offsets_;
   std::size_t next_interval_ = 0;
+  // Batches of intervals given to backend_.Background and not applied yet (a deque: a job holds a
+  // pointer to its batch); at most kMaxBackgroundBatches before the session waits for them.
+  std::deque<std::vector<IntervalWork>> in_flight_;
+  static constexpr std::size_t kMaxBackgroundBatches = 16;
   MatchingBackend& backend_;
 };
 

@@ -32,7 +32,7 @@ add_library(dgmap_transport
   worker_server.cc
   worker_session.cc)
 target_link_libraries(dgmap_transport
-  PUBLIC dgmap_filter dgmap_wire_proto dgmap_security cppzmq nlohmann_json::nlohmann_json
+  PUBLIC dgmap_filter dgmap_wire_proto dgmap_security dgmap_realtime cppzmq nlohmann_json::nlohmann_json
     Threads::Threads
   PRIVATE zstd::libzstd_shared spdlog::spdlog dgmap_warnings)
 target_link_libraries(dgmap_app_libraries INTERFACE dgmap_transport)

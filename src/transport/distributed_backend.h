@@ -7,6 +7,7 @@
 // decisions are in stateless.h and stateful.h, their messages in docs/PROTOCOL.md.
 
 #include <chrono>
+#include <functional>
 #include <memory>
 #include <string>
 #include <vector>
@@ -14,6 +15,7 @@
 #include <nlohmann/json.hpp>
 
 #include "filter/matching_backend.h"
+#include "realtime/background_jobs.h"
 #include "security/link_security.h"
 #include "transport/codec.h"
 
@@ -65,6 +67,19 @@ class DistributedBackend : public filter::MatchingBackend {
   virtual std::uint64_t run_id() const = 0;
   // Stateful: where the workers push their replies, on loopback (tests send garbage there).
   virtual std::string ReplyEndpoint() const { return {}; }
+
+  // The main robot's between-update matching runs while the step's particles are out at the
+  // workers, at idle priority (realtime/background_jobs.h), in order in the job's thread: the
+  // local threads' queue holds the step's particles, which must not wait behind it.
+  void Background(std::function<void(const ForEachFunction&)> job) override {
+    background_.Run([this, job = std::move(job)] {
+      job([this](std::size_t count, const ForEachBody& body) { MatchingBackend::ForEach(count, body); });
+    });
+  }
+  void WaitBackground() override { background_.Wait(); }
+
+ private:
+  realtime::BackgroundJobs background_;
 };
 
 std::unique_ptr<DistributedBackend> MakeBackend(StatelessOptions options);
