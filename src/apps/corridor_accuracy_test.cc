@@ -1,8 +1,9 @@
 // Issue 15's failure class in the simulator: the corridor world (a ring of two 75 m corridors whose
 // doors repeat every 8 m) driven with an odometry whose heading drifts strongly (0.4 rad per metre,
-// the `heading-drift` preset). At default parameters and N = 30 the filter does not survive it: a
-// wing of the map turns, the loop does not close, the error is metres instead of centimetres. The
-// laser-odometry front end holds.
+// the `heading-drift` preset). A filter fed that odometry does not survive it at N = 30: a wing of
+// the map turns, the loop does not close, the error is metres instead of centimetres. At the
+// defaults the odometry heading check finds the wheels off within 2 m and hands the filter the
+// laser-odometry front end, which holds.
 
 #include <gtest/gtest.h>
 
@@ -54,24 +55,28 @@ class CorridorAccuracyTest : public ::testing::Test {
   static inline std::filesystem::path work_;
 };
 
-TEST_F(CorridorAccuracyTest, DefaultsFailWithHeadingDriftOdometry) {
-  const auto [translation, rotation] = Run("defaults", "");
-  std::printf("corridor, N = 30, defaults: %.4f m, %.2f deg\n", translation, rotation);
-  // Measured 2.46 m / 16.2° (2.19 m with interpolated poses between updates); the office is at
-  // 0.013 m.
+TEST_F(CorridorAccuracyTest, WithoutTheHeadingCheckTheWheelsFail) {
+  const auto [translation, rotation] = Run("no_check", "--set odometry_heading_check=false");
+  std::printf("corridor, N = 30, odometry_heading_check=false: %.4f m, %.2f deg\n", translation,
+              rotation);
+  // Measured 2.37 m / 6.95° (seed 0; 2.4–6.5 m over seeds 0–11); the office is at 0.013 m.
   EXPECT_GT(translation, 0.5);
   EXPECT_GT(rotation, 2.0);
 }
 
-// The laser-odometry front end (laser_odometry=true) holds where the defaults fail: the scans,
-// matched against a local map of the recent ones, keep the heading the wheels lose.
-TEST_F(CorridorAccuracyTest, LaserOdometryHolds) {
-  // Measured 0.0197 m / 0.09° with matched poses between updates, 0.0208 m with interpolated ones.
-  const auto [translation, rotation] =
-      Run("laser_odometry", "--set laser_odometry=true --set trajectory_between_updates=matched");
-  std::printf("corridor, N = 30, laser_odometry: %.4f m, %.2f deg\n", translation, rotation);
+// At the defaults the heading check fires within the first 2 m of the log (scan 27) and the
+// front end's scans keep the heading the wheels lose.
+TEST_F(CorridorAccuracyTest, DefaultsHold) {
+  const auto [translation, rotation] = Run("defaults", "");
+  std::printf("corridor, N = 30, defaults: %.4f m, %.2f deg\n", translation, rotation);
+  // Measured 0.0191 m / 0.09° (seed 0).
   EXPECT_LE(translation, 0.02);
   EXPECT_LE(rotation, 1.0);
+  const nlohmann::json stats =
+      nlohmann::json::parse(std::ifstream(work_ / "defaults" / "stats.json"));
+  const nlohmann::json& fired = stats.at("odometry_heading_check_fired");
+  ASSERT_TRUE(fired.is_object()) << fired;
+  EXPECT_LE(fired.at("scan").get<int>(), 40);
 }
 
 }  // namespace

@@ -84,6 +84,7 @@ RunSummary RunSlam(const RunRequest& request) {
   std::uint64_t resamplings = 0, evaluations = 0;
   nlohmann::json odometry_jumps = nlohmann::json::array();
   std::uint64_t implausible_ranges = 0;
+  nlohmann::json heading_check_fired;  // null, or the scan and stamp where the check fired
   double log_likelihood_sum = 0.0;  // over the matched scans' mean_log_likelihood
   std::uint64_t matched_scans = 0;
   double slam_seconds = 0.0;
@@ -109,6 +110,13 @@ RunSummary RunSlam(const RunRequest& request) {
           filter::SlamSession::OdometryJumpWarning(outcome.odometry_jump, frame.scan.stamp));
     }
     implausible_ranges += outcome.implausible_ranges;
+    if (outcome.heading_check_fired) {
+      heading_check_fired = {{"scan", i}, {"stamp", frame.scan.stamp}};
+      summary.warnings.push_back(
+          "scan " + std::to_string(i) +
+          ": the wheel odometry's heading disagrees with the scans beyond its noise "
+          "model (odometry_heading_check); the filter takes the laser odometry from here on");
+    }
     if (scan_dropped) {
       if (!dropped_ranges.empty() && dropped_ranges.back()[2].get<std::size_t>() + 1 == i) {
         dropped_ranges.back()[1] = frame.scan.stamp;
@@ -209,6 +217,8 @@ RunSummary RunSlam(const RunRequest& request) {
   stats["interrupted"] = summary.interrupted;
   stats["resamplings"] = resamplings;
   stats["score_evaluations"] = evaluations;
+  // Where the wheel odometry's heading was found off and the laser odometry took over, or null.
+  stats["odometry_heading_check_fired"] = heading_check_fired;
   // Mean over the matched scans and their particles: higher when the scans fit the maps better, so
   // a user can compare beam layouts or mounts without ground truth (docs/ACCURACY-ANALYSIS.md).
   stats["mean_log_likelihood"] =

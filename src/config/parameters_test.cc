@@ -48,6 +48,9 @@ TEST(Parameters, DefaultsAreSlamGmappings) {
   EXPECT_EQ(p.slam.matcher.lasamplerange, 0.005);
   EXPECT_FALSE(p.slam.matcher.improved_proposal);
   EXPECT_FALSE(p.slam.laser_odometry.enabled);
+  EXPECT_TRUE(p.slam.laser_odometry.check);
+  EXPECT_EQ(p.slam.laser_odometry.check_distance, 2.0);
+  EXPECT_EQ(p.slam.laser_odometry.check_sigmas, 5.0);
   EXPECT_EQ(p.slam.trajectory.between_updates, filter::BetweenUpdates::kMatched);
 }
 
@@ -64,6 +67,13 @@ TEST(Parameters, SetByName) {
   SetParameter(p, "laser_odometry", "true", "test");
   EXPECT_TRUE(p.slam.laser_odometry.enabled);
   EXPECT_EQ(ToJson(p)["laser_odometry"], true);
+  SetParameter(p, "odometry_heading_check", "false", "test");
+  SetParameter(p, "odometry_heading_check_distance", "3", "test");
+  SetParameter(p, "odometry_heading_check_sigmas", "4.5", "test");
+  EXPECT_FALSE(p.slam.laser_odometry.check);
+  EXPECT_EQ(p.slam.laser_odometry.check_distance, 3.0);
+  EXPECT_EQ(p.slam.laser_odometry.check_sigmas, 4.5);
+  EXPECT_EQ(ToJson(p)["odometry_heading_check"], false);
   SetParameter(p, "trajectory_between_updates", "odometry", "test");
   EXPECT_EQ(p.slam.trajectory.between_updates, filter::BetweenUpdates::kOdometry);
   EXPECT_EQ(ToJson(p)["trajectory_between_updates"], "odometry");

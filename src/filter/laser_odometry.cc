@@ -49,6 +49,16 @@ LaserOdometry::LaserOdometry(const LaserOdometryOptions& options, const MotionMo
 }
 
 LaserOdometryStep LaserOdometry::Add(const geometry::SensorFrame& frame) {
+  if (last_odometry_ && !options_.enabled && !engaged_) {
+    // Only checking: a scan is matched once the wheels have moved check_step_distance or
+    // check_step_angle since the last matched one (on Intel a quarter of its scans); the frames in
+    // between move the front end by the wheels, as a dropped scan does.
+    const Pose2 since = geometry::Relative(last_matched_odometry_, frame.odometry);
+    if (std::hypot(since.x, since.y) < options_.check_step_distance &&
+        std::abs(since.theta) < options_.check_step_angle)
+      return *AddOdometry(frame.odometry);
+  }
+  last_matched_odometry_ = frame.odometry;
   const matching::PreparedScan prepared = matching::PrepareScan(frame.scan, matcher_);
   LaserOdometryStep step;
   if (!last_odometry_) {
@@ -57,6 +67,9 @@ LaserOdometryStep LaserOdometry::Add(const geometry::SensorFrame& frame) {
     pose_ = {frame.odometry, {}};
     Insert(pose_.mean, prepared);
     step.pose = pose_.mean;
+    step.filter_odometry = options_.enabled ? pose_.mean : frame.odometry;
+    step.engaged = options_.enabled;
+    last_filter_odometry_ = step.filter_odometry;
     return step;
   }
   const Pose2 increment = geometry::Relative(*last_odometry_, frame.odometry);
@@ -78,6 +91,8 @@ LaserOdometryStep LaserOdometry::Add(const geometry::SensorFrame& frame) {
   step.matched = match.matched && MahalanobisSquared(prior, match) <= kGate;
   pose_ = step.matched ? match.posterior : prior;
   step.pose = pose_.mean;
+  Check(increment, geometry::NormalizeAngle(pose_.mean.theta - previous.theta), previous, frame.odometry,
+        step);
 
   // 3. What is left of the increment's uncertainty: the motion model's, shrunk in every direction
   // by the share of the prior's uncertainty the match removed (Σ_post Σ_prior⁻¹), in the previous
@@ -126,7 +141,45 @@ std::optional<LaserOdometryStep> LaserOdometry::AddOdometry(const Pose2& odometr
   LaserOdometryStep step;
   step.pose = pose_.mean;
   step.increment_covariance = motion;  // nothing matched: all of the wheels' uncertainty is left
+  Check(increment, increment.theta, previous, odometry, step);
   return step;
+}
+
+void LaserOdometry::Check(const Pose2& increment, double front_end_turn, const Pose2& previous_pose,
+                          const Pose2& odometry, LaserOdometryStep& step) {
+  if (!options_.enabled && options_.check && !engaged_) {
+    const double sigma = MotionSigmas(increment, motion_)[2];
+    window_.push_back({std::hypot(increment.x, increment.y),
+                       geometry::NormalizeAngle(front_end_turn - increment.theta), sigma * sigma});
+    // Summed afresh on every frame (the window holds a few metres of frames): no drift of running
+    // sums over a long log.
+    const auto sum = [&] {
+      window_distance_ = window_disagreement_ = window_variance_ = 0.0;
+      for (const CheckFrame& f : window_) {
+        window_distance_ += f.distance;
+        window_disagreement_ += f.disagreement;
+        window_variance_ += f.variance;
+      }
+    };
+    sum();
+    while (window_.size() > 1 && window_distance_ - window_.front().distance >= options_.check_distance) {
+      window_.pop_front();
+      sum();
+    }
+    if (window_distance_ >= options_.check_distance && window_variance_ > 0.0 &&
+        std::abs(window_disagreement_) > options_.check_sigmas * std::sqrt(window_variance_)) {
+      // From here on the filter takes the front end's increments, continued from the pose it took
+      // on the previous frame.
+      engaged_ = true;
+      step.engaged_now = true;
+      offset_ = geometry::Compose(last_filter_odometry_, geometry::Inverse(previous_pose));
+      window_.clear();
+    }
+  }
+  step.engaged = options_.enabled || engaged_;
+  step.filter_odometry =
+      options_.enabled ? pose_.mean : engaged_ ? geometry::Compose(offset_, pose_.mean) : odometry;
+  last_filter_odometry_ = step.filter_odometry;
 }
 
 void LaserOdometry::Insert(const Pose2& pose, const matching::PreparedScan& scan) {

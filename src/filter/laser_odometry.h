@@ -7,6 +7,7 @@
 
 #include <array>
 #include <cstdint>
+#include <deque>
 #include <optional>
 
 #include "geometry/laser_scan.h"
@@ -19,7 +20,23 @@
 namespace dgmap::filter {
 
 struct LaserOdometryOptions {
-  bool enabled = false;          // parameter laser_odometry
+  bool enabled = false;          // parameter laser_odometry: the filter always takes the front end
+  // Parameter odometry_heading_check (on by default): the front end runs beside the filter, which
+  // keeps the wheel odometry until the wheels' heading change over the last `check_distance`
+  // metres of travel disagrees with the front end's by more than `check_sigmas` standard
+  // deviations of the heading noise the motion model gives the particles over that stretch (the
+  // per-frame σθ = stt·|Δθ| + srt·|Δxy|, their variances summed). From that frame on the filter
+  // takes the front end, as with `enabled`. A heading that drifts with distance (a mis-set gyro,
+  // unequal wheels) grows the disagreement linearly while the noise grows as its square root; the
+  // front end's own errors, and an odometry within its noise model, stay a few σ. Where the scans
+  // pin no heading (open space) the front end follows the wheels and the check stays quiet.
+  bool check = true;
+  double check_distance = 2.0;  // m, parameter odometry_heading_check_distance
+  double check_sigmas = 5.0;    // parameter odometry_heading_check_sigmas
+  // While only checking, a scan is matched once the wheels moved this far or turned this much
+  // since the last matched one (every scan once engaged).
+  double check_step_distance = 0.2;  // m
+  double check_step_angle = 0.2;     // rad
   double keyframe_distance = 0.1;  // m travelled before a scan joins the local map
   double keyframe_angle = 0.1;     // rad turned before a scan joins the local map
   // Scans per local map: two maps overlap by half, the older (fuller) one is matched against, and
@@ -36,6 +53,11 @@ struct LaserOdometryStep {
   matching::Matrix3 increment_covariance{};
   bool matched = false;  // the scan was matched (not the first one, and the match held)
   int evaluations = 0;   // score evaluations spent
+  // What the filter takes: `pose` when `enabled` or once the heading check fired (continued from
+  // the wheel odometry's pose at that frame), else the wheel odometry of the frame, unchanged.
+  geometry::Pose2 filter_odometry;
+  bool engaged = false;      // the filter takes the front end on this frame (`increment_covariance`)
+  bool engaged_now = false;  // the heading check fired on this frame
 };
 
 class LaserOdometry {
@@ -53,18 +75,34 @@ class LaserOdometry {
 
  private:
   void Insert(const geometry::Pose2& pose, const matching::PreparedScan& scan);
+  // Feeds the heading check with one frame (the wheels' increment, the front end's heading change
+  // over it) and fills the step's filter odometry; `odometry` is the frame's wheel pose.
+  void Check(const geometry::Pose2& increment, double front_end_turn, const geometry::Pose2& previous_pose,
+             const geometry::Pose2& odometry, LaserOdometryStep& step);
+
+  struct CheckFrame {
+    double distance, disagreement, variance;
+  };
 
   LaserOdometryOptions options_;
   MotionModelOptions motion_;
   matching::MatcherOptions matcher_;  // the filter's, with finer first steps (see the .cc)
   grid::GridOptions grid_;
   std::optional<geometry::Pose2> last_odometry_;
+  geometry::Pose2 last_matched_odometry_;  // the wheel odometry of the last matched scan
   matching::PoseGaussian pose_;       // the covariance relative to the local map
   std::optional<geometry::Pose2> last_keyframe_;
   // older_ is matched against; newer_ started when older_ was half full. Each map also counts its
   // scans.
   std::optional<grid::OccupancyGrid> older_, newer_;
   int older_count_ = 0, newer_count_ = 0;
+  // The heading check's window: the frames of the last check_distance metres and their sums.
+  std::deque<CheckFrame> window_;
+  double window_distance_ = 0.0, window_disagreement_ = 0.0, window_variance_ = 0.0;
+  bool engaged_ = false;
+  // Once engaged by the check: the filter's odometry is offset_ ⊕ the front end's pose.
+  geometry::Pose2 offset_;
+  geometry::Pose2 last_filter_odometry_;  // the previous frame's
 };
 
 }  // namespace dgmap::filter

@@ -126,6 +126,67 @@ TEST(LaserOdometry, KeepsTheWheelsAlongAFeaturelessCorridorAndTheLaserAcrossIt) 
   EXPECT_GT(along[0][0], 5.0 * across[1][1]);
 }
 
+// The heading check (the default): the filter keeps the wheels, bit for bit, while their heading
+// agrees with the scans within the motion model's noise, and takes the front end once it does not.
+TEST(LaserOdometry, HeadingCheckKeepsGoodWheelsAndTakesOverFromDriftingOnes) {
+  const auto run = [](const std::vector<testing::Segment>& walls, Pose2 start, Pose2 step,
+                      double turn_error, double heading_bias) {
+    const Drive drive = MakeDrive(walls, start, step, 150, turn_error, heading_bias);
+    LaserOdometry front_end({}, {}, {}, {.delta = 0.05});
+    std::vector<LaserOdometryStep> steps;
+    for (const geometry::SensorFrame& frame : drive.frames) steps.push_back(front_end.Add(frame));
+    return std::pair{drive, steps};
+  };
+  // Round the room with the simulated office's odometry errors (2 % in turns, 0.3°/m): never
+  // engaged.
+  {
+    const auto [drive, steps] = run(testing::Room(), {-1.0, -0.5, 0.0},
+                                    {0.1, 0.0, 2.0 * std::numbers::pi / 60.0}, 0.02, 0.005);
+    for (std::size_t i = 0; i < steps.size(); ++i) {
+      EXPECT_FALSE(steps[i].engaged) << i;
+      EXPECT_EQ(steps[i].filter_odometry, drive.frames[i].odometry) << i;
+    }
+  }
+  // Down a corridor with the corridor world's heading drift (0.4 rad per metre): engaged after the
+  // check's 2 m, from where the filter's odometry moves as the front end does, continued from the
+  // wheels' pose.
+  const std::vector<testing::Segment> corridor = {{{-50, -1}, {50, -1}}, {{-50, 1}, {50, 1}}};
+  const auto [drive, steps] = run(corridor, {-10.0, 0.0, 0.0}, {0.1, 0.0, 0.0}, 0.04, 0.4);
+  std::size_t engaged = steps.size();
+  for (std::size_t i = 0; i < steps.size() && engaged == steps.size(); ++i)
+    if (steps[i].engaged_now) engaged = i;
+  ASSERT_GE(engaged, 20u);  // 2 m at 0.1 m a frame
+  ASSERT_LE(engaged, 30u);
+  EXPECT_EQ(steps[engaged - 1].filter_odometry, drive.frames[engaged - 1].odometry);
+  double worst = 0.0;
+  for (std::size_t i = engaged; i < steps.size(); ++i) {
+    EXPECT_TRUE(steps[i].engaged);
+    EXPECT_EQ(steps[i].engaged_now, i == engaged);
+    const Pose2 filter = geometry::Relative(steps[i - 1].filter_odometry, steps[i].filter_odometry);
+    const Pose2 front_end = geometry::Relative(steps[i - 1].pose, steps[i].pose);
+    EXPECT_NEAR(filter.x, front_end.x, 1e-9);
+    EXPECT_NEAR(filter.y, front_end.y, 1e-9);
+    EXPECT_NEAR(filter.theta, front_end.theta, 1e-9);
+    worst =
+        std::max(worst, HeadingError(geometry::Relative(drive.truth[engaged - 1], drive.truth[i]),
+                                     geometry::Relative(steps[engaged - 1].filter_odometry,
+                                                        steps[i].filter_odometry)));
+  }
+  EXPECT_LT(worst, 0.1);  // the wheels: radians
+}
+
+// Where the scans see nothing (open space, every beam at its maximum range), they cannot contradict
+// the wheels, however far off these are: the check stays quiet and the filter keeps the wheels.
+TEST(LaserOdometry, HeadingCheckFallsBackToTheWheelsWhereTheScansSeeNothing) {
+  const Drive drive = MakeDrive({}, {0.0, 0.0, 0.0}, {0.1, 0.0, 0.02}, 100, 0.04, 0.4);
+  LaserOdometry front_end({}, {}, {}, {.delta = 0.05});
+  for (std::size_t i = 0; i < drive.frames.size(); ++i) {
+    const LaserOdometryStep step = front_end.Add(drive.frames[i]);
+    EXPECT_FALSE(step.engaged) << i;
+    EXPECT_EQ(step.filter_odometry, drive.frames[i].odometry) << i;
+  }
+}
+
 // A drive around the room, and the session's options with laser odometry, for the two tests below.
 Drive RoomDrive() {
   return MakeDrive(testing::Room(), {-1.0, -0.5, 0.0}, {0.1, 0.0, 2.0 * std::numbers::pi / 60.0},

@@ -80,6 +80,9 @@ struct StepOutcome {
   std::size_t implausible_ranges = 0;
   // ProcessOdometry: the filter was due for an update at this frame, but it had no scan.
   bool update_due = false;
+  // SlamSession: the odometry heading check (LaserOdometryOptions::check) fired on this frame; the
+  // filter takes the laser-odometry front end from here on.
+  bool heading_check_fired = false;
 };
 
 class ParticleFilter {

@@ -10,7 +10,7 @@ namespace dgmap::filter {
 
 SlamSession::SlamSession(const SlamOptions& options, MatchingBackend& backend)
     : filter_(options, backend), backend_(backend) {
-  if (options.laser_odometry.enabled)
+  if (options.laser_odometry.enabled || options.laser_odometry.check)
     laser_odometry_.emplace(options.laser_odometry, options.motion, options.matcher, options.grid);
 }
 
@@ -31,15 +31,21 @@ StepOutcome SlamSession::Add(const geometry::SensorFrame& input) {
     reanchored->odometry = odometry.pose;
   }
   std::optional<matching::Matrix3> motion_covariance;
+  bool heading_check_fired = false;
   if (laser_odometry_) {
-    // The filter takes the front end's pose as its odometry, with the front end's noise.
+    // Once engaged (laser_odometry, or the heading check fired) the filter takes the front end's
+    // pose as its odometry, with the front end's noise; before, the wheels' pose untouched.
     const LaserOdometryStep step = laser_odometry_->Add(reanchored ? *reanchored : input);
-    if (!reanchored) reanchored.emplace(input);
-    reanchored->odometry = step.pose;
-    motion_covariance = step.increment_covariance;
+    heading_check_fired = step.engaged_now;
+    if (step.engaged) {
+      if (!reanchored) reanchored.emplace(input);
+      reanchored->odometry = step.filter_odometry;
+      motion_covariance = step.increment_covariance;
+    }
   }
   const geometry::SensorFrame& frame = reanchored ? *reanchored : input;
   StepOutcome outcome = filter_.ProcessScan(frame, motion_covariance);
+  outcome.heading_check_fired = heading_check_fired;
   outcome.odometry_jump = odometry.jump;
   outcome.implausible_ranges = frame.scan.implausible_count();
   stamps_.push_back(frame.scan.stamp);
@@ -60,15 +66,20 @@ StepOutcome SlamSession::AddOdometry(double stamp, const geometry::Pose2& input)
   const Reanchoring odometry = Reanchor(input);
   geometry::Pose2 pose = odometry.pose;
   std::optional<matching::Matrix3> motion_covariance;
+  bool heading_check_fired = false;
   if (laser_odometry_) {
     // No scan to match: the front end goes on with the wheels alone, as when a match fails (before
     // its first scan its frame is the wheel odometry's, and the filter takes the motion model's).
     if (const std::optional<LaserOdometryStep> step = laser_odometry_->AddOdometry(pose)) {
-      pose = step->pose;
-      motion_covariance = step->increment_covariance;
+      heading_check_fired = step->engaged_now;
+      if (step->engaged) {
+        pose = step->filter_odometry;
+        motion_covariance = step->increment_covariance;
+      }
     }
   }
   StepOutcome outcome = filter_.ProcessOdometry(stamp, pose, motion_covariance);
+  outcome.heading_check_fired = heading_check_fired;
   outcome.odometry_jump = odometry.jump;
   stamps_.push_back(stamp);
   odometry_.push_back(pose);
