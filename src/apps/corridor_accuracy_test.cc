@@ -2,7 +2,7 @@
 // doors repeat every 8 m) driven with an odometry whose heading drifts strongly (0.4 rad per metre,
 // the `heading-drift` preset). A filter fed that odometry does not survive it at N = 30: a wing of
 // the map turns, the loop does not close, the error is metres instead of centimetres. At the
-// defaults the odometry heading check finds the wheels off within 2 m and hands the filter the
+// defaults the odometry heading check finds the wheels off within 1.2 m and hands the filter the
 // laser-odometry front end, which holds.
 
 #include <gtest/gtest.h>
@@ -64,19 +64,19 @@ TEST_F(CorridorAccuracyTest, WithoutTheHeadingCheckTheWheelsFail) {
   EXPECT_GT(rotation, 2.0);
 }
 
-// At the defaults the heading check fires within the first 2 m of the log (scan 27) and the
+// At the defaults the heading check fires within the first 1.2 m of the log (scan 17) and the
 // front end's scans keep the heading the wheels lose.
 TEST_F(CorridorAccuracyTest, DefaultsHold) {
   const auto [translation, rotation] = Run("defaults", "");
   std::printf("corridor, N = 30, defaults: %.4f m, %.2f deg\n", translation, rotation);
-  // Measured 0.0191 m / 0.09° (seed 0).
+  // Measured 0.0198 m / 0.09° (seed 0; seeds 1 / 2: 0.0192 / 0.0200 m).
   EXPECT_LE(translation, 0.02);
   EXPECT_LE(rotation, 1.0);
   const nlohmann::json stats =
       nlohmann::json::parse(std::ifstream(work_ / "defaults" / "stats.json"));
   const nlohmann::json& fired = stats.at("odometry_heading_check_fired");
   ASSERT_TRUE(fired.is_object()) << fired;
-  EXPECT_LE(fired.at("scan").get<int>(), 40);
+  EXPECT_LE(fired.at("scan").get<int>(), 25);
 }
 
 }  // namespace

@@ -49,7 +49,7 @@ TEST(Parameters, DefaultsAreSlamGmappings) {
   EXPECT_FALSE(p.slam.matcher.improved_proposal);
   EXPECT_FALSE(p.slam.laser_odometry.enabled);
   EXPECT_TRUE(p.slam.laser_odometry.check);
-  EXPECT_EQ(p.slam.laser_odometry.check_distance, 2.0);
+  EXPECT_EQ(p.slam.laser_odometry.check_distance, 1.0);
   EXPECT_EQ(p.slam.laser_odometry.check_sigmas, 5.0);
   EXPECT_EQ(p.slam.trajectory.between_updates, filter::BetweenUpdates::kMatched);
 }

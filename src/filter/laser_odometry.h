@@ -31,7 +31,10 @@ struct LaserOdometryOptions {
   // front end's own errors, and an odometry within its noise model, stay a few σ. Where the scans
   // pin no heading (open space) the front end follows the wheels and the check stays quiet.
   bool check = true;
-  double check_distance = 2.0;  // m, parameter odometry_heading_check_distance
+  // The travel between two filter updates at slam_gmapping's linearUpdate: the first window ends
+  // soon after the first update, before more of the drift reaches the maps (2 m: 0.020–0.024 m
+  // on the corridor world against 0.019–0.020 m at 1 m, seeds 0–2).
+  double check_distance = 1.0;  // m, parameter odometry_heading_check_distance
   double check_sigmas = 5.0;    // parameter odometry_heading_check_sigmas
   // While only checking, a scan is matched once the wheels moved this far or turned this much
   // since the last matched one (every scan once engaged).

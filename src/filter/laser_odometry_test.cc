@@ -148,15 +148,15 @@ TEST(LaserOdometry, HeadingCheckKeepsGoodWheelsAndTakesOverFromDriftingOnes) {
     }
   }
   // Down a corridor with the corridor world's heading drift (0.4 rad per metre): engaged after the
-  // check's 2 m, from where the filter's odometry moves as the front end does, continued from the
+  // check's 1 m, from where the filter's odometry moves as the front end does, continued from the
   // wheels' pose.
   const std::vector<testing::Segment> corridor = {{{-50, -1}, {50, -1}}, {{-50, 1}, {50, 1}}};
   const auto [drive, steps] = run(corridor, {-10.0, 0.0, 0.0}, {0.1, 0.0, 0.0}, 0.04, 0.4);
   std::size_t engaged = steps.size();
   for (std::size_t i = 0; i < steps.size() && engaged == steps.size(); ++i)
     if (steps[i].engaged_now) engaged = i;
-  ASSERT_GE(engaged, 20u);  // 2 m at 0.1 m a frame
-  ASSERT_LE(engaged, 30u);
+  ASSERT_GE(engaged, 10u);  // 1 m at 0.1 m a frame
+  ASSERT_LE(engaged, 20u);
   EXPECT_EQ(steps[engaged - 1].filter_odometry, drive.frames[engaged - 1].odometry);
   double worst = 0.0;
   for (std::size_t i = engaged; i < steps.size(); ++i) {
