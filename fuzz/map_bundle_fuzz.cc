@@ -17,8 +17,6 @@
 
 #include "fuzz/fuzz_target.h"
 #include "transport/codec.h"
-#include "transport/keyed_map.h"
-#include "transport/patch_cache.h"
 #include "transport/patch_sync.h"
 
 namespace {

@@ -28,7 +28,7 @@
 
 #include "fuzz/fuzz_target.h"
 #include "fuzz/session_script.h"
-#include "transport/patch_cache.h"
+#include "transport/patch_sync.h"
 #include "transport/validate.h"
 #include "transport/worker_session.h"
 

@@ -16,7 +16,7 @@
 #include "testing/synthetic_room.h"
 #include "transport/distributed_backend.h"
 #include "transport/link.h"
-#include "transport/test_support.h"
+#include "testing/transport_support.h"
 
 namespace dgmap::transport {
 namespace {

@@ -148,7 +148,9 @@ const Validator<wire::LaserScan> kScan([](const wire::LaserScan& s, const Decode
     Fail("scan.ranges: not one per range code 0");
 });
 
-const Validator<wire::PatchTable> kTable(&CheckTable);
+const Validator<wire::PatchTable> kTable([](const wire::PatchTable& t, const DecodeLimits& limits) {
+  CheckTable(t, limits);
+});
 
 const Validator<wire::WorkPackage> kWorkPackage([](const wire::WorkPackage& m,
                                                    const DecodeLimits&) {

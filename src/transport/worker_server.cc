@@ -3,10 +3,10 @@
 #include <map>
 #include <mutex>
 
+#include "filter/thread_pool.h"
 #include "grid/patch_pool.h"
 #include "security/peer_quota.h"
 #include "transport/link.h"
-#include "transport/thread_pool.h"
 #include "transport/worker_session.h"
 
 namespace dgmap::transport {
@@ -479,7 +479,7 @@ struct WorkerServer::Impl {
   std::mutex last_maps_mutex;
   std::map<std::pair<std::uint64_t, std::uint32_t>, LastMap> last_maps;  // (run, slot)
   std::size_t last_map_bytes = 0;                                        // their tables
-  ThreadPool pool;  // last: its threads end before what their tasks use
+  filter::ThreadPool pool;  // last: its threads end before what their tasks use
 };
 
 WorkerServer::WorkerServer(const WorkerOptions& options) : impl_(std::make_unique<Impl>(options)) {}
