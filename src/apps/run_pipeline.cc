@@ -163,7 +163,19 @@ RunSummary RunSlam(const RunRequest& request) {
           stop_requested);
       summary.scans_dropped = realtime->scans_dropped;
     } else {
-      for (std::size_t i = 0; i < log.frames.size() && !stop_requested; ++i) step(i, false);
+      // The front end (laser odometry, the heading check) runs ahead of the filter on the
+      // matching threads (SlamSession::Announce); the announcing counts as SLAM time.
+      const auto announce = [&](std::size_t i) {
+        if (i >= log.frames.size()) return;
+        const auto start = Clock::now();
+        session.Announce(log.frames[i]);
+        slam_seconds += Seconds(Clock::now() - start);
+      };
+      for (std::size_t i = 0; i < filter::SlamSession::kAnnounceAhead; ++i) announce(i);
+      for (std::size_t i = 0; i < log.frames.size() && !stop_requested; ++i) {
+        announce(i + filter::SlamSession::kAnnounceAhead);
+        step(i, false);
+      }
     }
     const std::uint64_t accounted =
         session.frames() + (realtime ? realtime->odometry_forgotten : 0);

@@ -77,6 +77,10 @@ class MatchingBackend {
     job([this](std::size_t count, const ForEachBody& body) { ForEach(count, body); });
   }
   virtual void WaitBackground() {}
+  // Background jobs run beside the caller on this computer's own threads, at normal priority, so
+  // that the caller may give it work it soon waits for (SlamSession::Announce); false where a job
+  // runs at once, here (the default) or at idle priority.
+  virtual bool ConcurrentBackground() const { return false; }
 };
 
 // The pure per-particle function every back end runs: match (if asked) and register.

@@ -4,7 +4,9 @@
 #include <cassert>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <optional>
+#include <stdexcept>
 
 namespace dgmap::filter {
 
@@ -23,6 +25,16 @@ SlamSession::~SlamSession() {
 }
 
 StepOutcome SlamSession::Add(const geometry::SensorFrame& input) {
+  if (announcing_) {
+    // The front end ran ahead on the announced frames (see Announce): the same steps, in order.
+    FrontEndFrame work = TakeAnnounced(input);
+    std::optional<matching::Matrix3> motion_covariance;
+    if (work.step.engaged) {
+      work.frame.odometry = work.step.filter_odometry;
+      motion_covariance = work.step.increment_covariance;
+    }
+    return ProcessFrame(work.frame, work.odometry, motion_covariance, work.step.engaged_now);
+  }
   // The odometry the filter and the outputs see: the input's, re-anchored after every jump.
   const Reanchoring odometry = Reanchor(input.odometry);
   std::optional<geometry::SensorFrame> reanchored;
@@ -43,7 +55,12 @@ StepOutcome SlamSession::Add(const geometry::SensorFrame& input) {
       motion_covariance = step.increment_covariance;
     }
   }
-  const geometry::SensorFrame& frame = reanchored ? *reanchored : input;
+  return ProcessFrame(reanchored ? *reanchored : input, odometry, motion_covariance, heading_check_fired);
+}
+
+StepOutcome SlamSession::ProcessFrame(const geometry::SensorFrame& frame, const Reanchoring& odometry,
+                                      const std::optional<matching::Matrix3>& motion_covariance,
+                                      bool heading_check_fired) {
   StepOutcome outcome = filter_.ProcessScan(frame, motion_covariance);
   outcome.heading_check_fired = heading_check_fired;
   outcome.odometry_jump = odometry.jump;
@@ -62,7 +79,109 @@ StepOutcome SlamSession::Add(const geometry::SensorFrame& input) {
   return outcome;
 }
 
+void SlamSession::Announce(const geometry::SensorFrame& input) {
+  if (!laser_odometry_ || !backend_.ConcurrentBackground()) return;
+  announcing_ = true;
+  AheadFrame entry;
+  entry.work.odometry = Reanchor(input.odometry);
+  entry.work.frame = input;
+  entry.work.frame.odometry = entry.work.odometry.pose;
+  bool post = false;
+  {
+    std::lock_guard lock(ahead_mutex_);
+    ahead_.push_back(std::move(entry));
+    if (ahead_owner_ == AheadOwner::kNone && ahead_.size() - ahead_next_ >= kFramesPerJob) {
+      ahead_owner_ = AheadOwner::kPosted;
+      post = true;
+    }
+  }
+  if (post) PostAhead();
+}
+
+void SlamSession::PostAhead() {
+  backend_.Background([this](const MatchingBackend::ForEachFunction&) {
+    {
+      std::lock_guard lock(ahead_mutex_);
+      // Add may have run the frames itself meanwhile (the pool was busy); then another job owns
+      // them, or none is needed.
+      if (ahead_owner_ != AheadOwner::kPosted) return;
+      ahead_owner_ = AheadOwner::kRunning;
+    }
+    RunAhead(kFramesPerJob);
+  });
+}
+
+SlamSession::FrontEndFrame SlamSession::TakeAnnounced(const geometry::SensorFrame& input) {
+  bool empty;
+  {
+    std::lock_guard lock(ahead_mutex_);
+    empty = ahead_.empty();
+  }
+  if (empty) Announce(input);
+  std::unique_lock lock(ahead_mutex_);
+  AheadFrame& front = ahead_.front();
+  if (front.work.frame.scan.stamp != input.scan.stamp ||
+      front.work.frame.scan.ranges.size() != input.scan.ranges.size())
+    throw std::logic_error("SlamSession::Add: the frame is not the one announced next");
+  while (!front.done) {
+    if (ahead_error_) std::rethrow_exception(ahead_error_);
+    if (ahead_owner_ == AheadOwner::kRunning) {
+      ahead_ready_.wait(lock);
+      continue;
+    }
+    // Not started (no job yet, or its job still waits in the queue): run the frames here.
+    ahead_owner_ = AheadOwner::kRunning;
+    lock.unlock();
+    RunAhead(std::numeric_limits<std::size_t>::max());
+    lock.lock();
+  }
+  FrontEndFrame work = std::move(front.work);
+  ahead_.pop_front();
+  --ahead_next_;
+  return work;
+}
+
+void SlamSession::RunAhead(std::size_t most) {
+  std::unique_lock lock(ahead_mutex_);
+  for (std::size_t ran = 0; ahead_next_ < ahead_.size(); ++ran) {
+    if (ran == most) {
+      // Gives the thread back (a step's particles may wait for it) and queues the rest.
+      ahead_owner_ = AheadOwner::kPosted;
+      lock.unlock();
+      PostAhead();
+      return;
+    }
+    // The element stays where it is while others are added and taken (a deque), and Add takes it
+    // only once it is done.
+    AheadFrame* const next = &ahead_[ahead_next_++];
+    lock.unlock();
+    LaserOdometryStep step;
+    try {
+      step = laser_odometry_->Add(next->work.frame);
+    } catch (...) {
+      lock.lock();
+      ahead_error_ = std::current_exception();
+      ahead_owner_ = AheadOwner::kNone;
+      ahead_ready_.notify_all();
+      return;
+    }
+    lock.lock();
+    next->work.step = step;
+    next->done = true;
+    ahead_ready_.notify_all();
+  }
+  ahead_owner_ = AheadOwner::kNone;
+  ahead_ready_.notify_all();
+}
+
 StepOutcome SlamSession::AddOdometry(double stamp, const geometry::Pose2& input) {
+  if (announcing_) {
+    // With no announced frame waiting nobody runs the front end (its last owner finished it).
+    std::lock_guard lock(ahead_mutex_);
+    if (!ahead_.empty())
+      throw std::logic_error("SlamSession::AddOdometry: announced frames are waiting for Add");
+    if (ahead_error_) std::rethrow_exception(ahead_error_);
+  }
   const Reanchoring odometry = Reanchor(input);
   geometry::Pose2 pose = odometry.pose;
   std::optional<matching::Matrix3> motion_covariance;

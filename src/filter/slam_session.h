@@ -1,9 +1,13 @@
 #pragma once
 // One SLAM run over a stream of frames: the particle filter plus the bookkeeping that outputs need
-// (stamps and odometry of every frame, the processed scans). Pure: no I/O, threads or clocks.
+// (stamps and odometry of every frame, the processed scans). No I/O, clocks or threads of its own:
+// what runs beside the filter runs on the back end's (MatchingBackend::Background).
 
+#include <condition_variable>
 #include <cstdint>
 #include <deque>
+#include <exception>
+#include <mutex>
 #include <span>
 #include <optional>
 #include <string>
@@ -38,6 +42,18 @@ class SlamSession {
   // updates, except that BetweenUpdates::kMatched has no scan of it to match (its spread pose,
   // smoothed with its matched neighbours').
   StepOutcome AddOdometry(double stamp, const geometry::Pose2& odometry);
+
+  // Tells the session the frame that Add will get after those announced so far (an offline run
+  // knows them): the laser-odometry front end (options.laser_odometry), which depends only on the
+  // frames, then runs ahead on the back end's threads while the filter matches, and Add takes its
+  // result. Only where the back end runs background jobs beside the caller
+  // (MatchingBackend::ConcurrentBackground) and the front end is on; elsewhere it does nothing.
+  // The results are those without it, bit for bit. Once a frame was announced, every Add must get
+  // the next announced frame (an unannounced one is announced by Add itself), and AddOdometry may
+  // only come when no announced frame waits (std::logic_error otherwise).
+  void Announce(const geometry::SensorFrame& frame);
+  // How many frames ahead of Add an offline run announces.
+  static constexpr std::size_t kAnnounceAhead = 48;
 
   // GMapping prints "the odometry has a big jump here" when the odometry moved more than 20 m
   // between two filter updates, and goes on, wherever the bad value leads (a sample at 1e6 m grows
@@ -110,6 +126,24 @@ class SlamSession {
     double jump = 0.0;
   };
   Reanchoring Reanchor(const geometry::Pose2& raw);
+  // The front end's step for a frame of Add (run here, or taken from the announced frames).
+  struct FrontEndFrame {
+    Reanchoring odometry;
+    geometry::SensorFrame frame;  // with the re-anchored odometry
+    LaserOdometryStep step;
+  };
+  FrontEndFrame TakeAnnounced(const geometry::SensorFrame& input);
+  // The rest of Add: the filter's step and the bookkeeping.
+  StepOutcome ProcessFrame(const geometry::SensorFrame& frame, const Reanchoring& odometry,
+                           const std::optional<matching::Matrix3>& motion_covariance,
+                           bool heading_check_fired);
+  // Runs the front end over the announced frames not started yet, at most `most` of them (on
+  // whichever thread owns it); PostAhead gives that to the back end's Background.
+  void RunAhead(std::size_t most);
+  void PostAhead();
+  // Frames per background job: short jobs, so that a step's particles soon find the thread free
+  // (and on the distributed back ends' idle threads, where a job is a thread, not too many).
+  static constexpr std::size_t kFramesPerJob = 4;
 
   ParticleFilter filter_;
   std::optional<LaserOdometry> laser_odometry_;  // when options.laser_odometry.enabled
@@ -131,6 +165,20 @@ class SlamSession {
   // pointer to its batch); at most kMaxBackgroundBatches before the session waits for them.
   std::deque<std::vector<IntervalWork>> in_flight_;
   static constexpr std::size_t kMaxBackgroundBatches = 16;
+  // Announce: the frames announced and not taken by Add yet, in order, and who runs the front end
+  // over them. Guarded by ahead_mutex_; the front end (laser_odometry_) is used by the owner alone.
+  struct AheadFrame {
+    FrontEndFrame work;
+    bool done = false;
+  };
+  enum class AheadOwner { kNone, kPosted, kRunning };
+  std::mutex ahead_mutex_;
+  std::condition_variable ahead_ready_;
+  std::deque<AheadFrame> ahead_;
+  std::size_t ahead_next_ = 0;  // index in ahead_ of the first frame the front end has not started
+  AheadOwner ahead_owner_ = AheadOwner::kNone;
+  std::exception_ptr ahead_error_;
+  bool announcing_ = false;  // Announce took a frame (main thread only)
   MatchingBackend& backend_;
 };
 

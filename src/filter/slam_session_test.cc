@@ -6,8 +6,10 @@
 #include <cmath>
 #include <functional>
 #include <span>
+#include <stdexcept>
 #include <numbers>
 
+#include "filter/threads_backend.h"
 #include "testing/synthetic_room.h"
 
 namespace dgmap::filter {
@@ -240,6 +242,45 @@ TEST(SlamSessionTrajectory, MatchedPosesComeDuringTheRunFromABoundedWindowInAnyO
   // The scans kept are those of the last few intervals, however long the drive.
   EXPECT_EQ(most_pending[0], most_pending[1]);
   EXPECT_LT(most_pending[1], 60u);
+}
+
+// An offline run that announces its frames ahead: the laser-odometry front end (the heading check,
+// or laser_odometry itself) runs ahead of the filter on the matching threads, with the same bits as
+// one thread that never announces; announced frames must then be added in order.
+TEST(SlamSessionAnnounce, TheFrontEndRunsAheadOnTheThreadsWithTheSameBits) {
+  const Drive drive = RoomDrive(150);
+  for (const bool laser_odometry : {false, true}) {
+    SlamOptions options = Options(BetweenUpdates::kMatched);
+    options.laser_odometry.enabled = laser_odometry;
+    InProcessBackend reference_backend;
+    SlamSession reference(options, reference_backend);
+    for (const geometry::SensorFrame& frame : drive.frames) reference.Add(frame);
+    ThreadsBackend threads(2);
+    ASSERT_TRUE(threads.ConcurrentBackground());
+    SlamSession session(options, threads);
+    // Up to 17 frames ahead, then one, and from frame 100 on none (Add announces each itself).
+    std::size_t announced = 0;
+    for (std::size_t i = 0; i < drive.frames.size(); ++i) {
+      const std::size_t ahead = i < 60 ? 1 + (i % 5) * 4 : i < 100 ? 1 : 0;
+      for (; announced < std::min(drive.frames.size(), i + ahead); ++announced) session.Announce(drive.frames[announced]);
+      announced = std::max(announced, i + 1);
+      session.Add(drive.frames[i]);
+    }
+    const auto expected = reference.BestTrajectory();
+    const auto got = session.BestTrajectory();
+    ASSERT_EQ(got.size(), expected.size());
+    for (std::size_t i = 0; i < got.size(); ++i) EXPECT_EQ(got[i].pose, expected[i].pose) << laser_odometry << " " << i;
+  }
+  // Out of order: a frame other than the announced one, or a dropped scan while frames wait.
+  ThreadsBackend threads(2);
+  SlamSession session(Options(BetweenUpdates::kMatched), threads);
+  session.Announce(drive.frames[0]);
+  session.Announce(drive.frames[1]);
+  EXPECT_THROW(session.Add(drive.frames[1]), std::logic_error);
+  EXPECT_THROW(session.AddOdometry(drive.frames[0].scan.stamp, drive.frames[0].odometry), std::logic_error);
+  session.Add(drive.frames[0]);
+  session.Add(drive.frames[1]);
+  EXPECT_EQ(session.frames(), 2u);
 }
 
 // A corrupt odometry sample (one frame at 1e308 m, or 10 km away) and an odometry reset (every

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <memory>
 
 namespace dgmap::filter {
 
@@ -43,6 +44,14 @@ void ThreadPool::Post(std::function<void()> task) {
   ready_.notify_one();
 }
 
+void ThreadPool::PostFirst(std::function<void()> task) {
+  {
+    std::lock_guard lock(mutex_);
+    tasks_.push_front(std::move(task));
+  }
+  ready_.notify_one();
+}
+
 bool ThreadPool::RunOne() {
   std::unique_lock lock(mutex_);
   if (tasks_.empty()) return false;
@@ -54,24 +63,37 @@ bool ThreadPool::RunOne() {
 }
 
 void ThreadPool::ForEach(std::size_t count, const std::function<void(std::size_t)>& body) {
-  std::atomic<std::size_t> next{0};
-  auto drain = [&] {
-    for (std::size_t i = next++; i < count; i = next++) body(i);
+  // Helpers that start after this thread has taken the last index (the pool was busy with other
+  // tasks) return at once: this call never waits for, or runs, work that is not its own, so a long
+  // task queued before its helpers (a background job) does not hold it up.
+  struct Shared {
+    std::atomic<std::size_t> next{0};
+    std::mutex mutex;
+    std::condition_variable finished;
+    std::size_t active = 0;  // helpers inside drain
+    bool closed = false;     // set once the caller's own drain is done
   };
-  std::mutex mutex;
-  std::condition_variable finished;
-  std::size_t helping = std::min(threads_.size(), count > 0 ? count - 1 : 0);
-  for (std::size_t h = helping; h > 0; --h)
-    Post([&] {
-      drain();
-      std::lock_guard lock(mutex);  // (held while notifying: the waiter may end right after)
-      if (--helping == 0) finished.notify_one();
+  const auto shared = std::make_shared<Shared>();
+  const std::function<void(std::size_t)>* const work = &body;
+  const auto drain = [count, work](Shared& state) {
+    for (std::size_t i = state.next++; i < count; i = state.next++) (*work)(i);
+  };
+  const std::size_t helpers = std::min(threads_.size(), count > 0 ? count - 1 : 0);
+  for (std::size_t h = 0; h < helpers; ++h)
+    PostFirst([shared, drain] {
+      {
+        std::lock_guard lock(shared->mutex);
+        if (shared->closed) return;  // body may be gone: touch nothing but the shared state
+        ++shared->active;
+      }
+      drain(*shared);
+      std::lock_guard lock(shared->mutex);  // (held while notifying: the waiter may end right after)
+      if (--shared->active == 0) shared->finished.notify_one();
     });
-  drain();
-  while (RunOne()) {  // helpers still queued (the pool is busy elsewhere) run here
-  }
-  std::unique_lock lock(mutex);
-  finished.wait(lock, [&] { return helping == 0; });
+  drain(*shared);
+  std::unique_lock lock(shared->mutex);
+  shared->closed = true;
+  shared->finished.wait(lock, [&] { return shared->active == 0; });
 }
 
 }  // namespace dgmap::filter

@@ -24,6 +24,9 @@ class ThreadPool {
   static int HardwareThreads();
 
   void Post(std::function<void()> task);
+  // Queues task ahead of every queued one (a ForEach's helpers: a step waits for them, while the
+  // background jobs queued before them wait for nobody yet).
+  void PostFirst(std::function<void()> task);
   bool RunOne();  // runs a queued task on this thread, if there is one
   // Calls body(i) once for every i in [0, count) on the pool and this thread; body must not throw.
   void ForEach(std::size_t count, const std::function<void(std::size_t)>& body);

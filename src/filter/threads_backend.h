@@ -4,7 +4,10 @@
 // shared between maps are copied before writing (copy-on-write), so no locks are needed and the
 // results are those of InProcessBackend bit for bit.
 
+#include <condition_variable>
+#include <exception>
 #include <memory>
+#include <mutex>
 #include <vector>
 
 #include "filter/matching_backend.h"
@@ -29,13 +32,23 @@ class ThreadsBackend final : public MatchingBackend {
     pool_.ForEach(count, body);
   }
   void ReleaseMaps() override { maps_ = {}; }
+  // With helper threads, a job goes to the pool's queue and runs beside the steps: the pool's
+  // threads take it when they are free, and a step's ForEach balances around it (its indexes go to
+  // whichever thread is free). Without, at once, here.
+  void Background(std::function<void(const ForEachFunction&)> job) override;
+  void WaitBackground() override;
+  bool ConcurrentBackground() const override { return pool_.threads() > 0; }
 
   int threads() const { return pool_.threads() + 1; }
 
  private:
-  ThreadPool pool_;
   matching::MatcherOptions matcher_;
   std::vector<grid::OccupancyGrid> maps_;
+  std::mutex background_mutex_;
+  std::condition_variable background_done_;
+  std::size_t background_pending_ = 0;  // given to Background, not finished
+  std::exception_ptr background_error_;  // the first job's failure, until WaitBackground
+  ThreadPool pool_;  // last: its threads end before what their tasks use
 };
 
 }  // namespace dgmap::filter
