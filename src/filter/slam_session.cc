@@ -55,10 +55,12 @@ StepOutcome SlamSession::Add(const geometry::SensorFrame& input) {
       motion_covariance = step.increment_covariance;
     }
   }
-  return ProcessFrame(reanchored ? *reanchored : input, odometry, motion_covariance, heading_check_fired);
+  return ProcessFrame(reanchored ? *reanchored : input, odometry, motion_covariance,
+                      heading_check_fired);
 }
 
-StepOutcome SlamSession::ProcessFrame(const geometry::SensorFrame& frame, const Reanchoring& odometry,
+StepOutcome SlamSession::ProcessFrame(const geometry::SensorFrame& frame,
+                                      const Reanchoring& odometry,
                                       const std::optional<matching::Matrix3>& motion_covariance,
                                       bool heading_check_fired) {
   StepOutcome outcome = filter_.ProcessScan(frame, motion_covariance);

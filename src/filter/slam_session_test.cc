@@ -262,14 +262,16 @@ TEST(SlamSessionAnnounce, TheFrontEndRunsAheadOnTheThreadsWithTheSameBits) {
     std::size_t announced = 0;
     for (std::size_t i = 0; i < drive.frames.size(); ++i) {
       const std::size_t ahead = i < 60 ? 1 + (i % 5) * 4 : i < 100 ? 1 : 0;
-      for (; announced < std::min(drive.frames.size(), i + ahead); ++announced) session.Announce(drive.frames[announced]);
+      for (; announced < std::min(drive.frames.size(), i + ahead); ++announced)
+        session.Announce(drive.frames[announced]);
       announced = std::max(announced, i + 1);
       session.Add(drive.frames[i]);
     }
     const auto expected = reference.BestTrajectory();
     const auto got = session.BestTrajectory();
     ASSERT_EQ(got.size(), expected.size());
-    for (std::size_t i = 0; i < got.size(); ++i) EXPECT_EQ(got[i].pose, expected[i].pose) << laser_odometry << " " << i;
+    for (std::size_t i = 0; i < got.size(); ++i)
+      EXPECT_EQ(got[i].pose, expected[i].pose) << laser_odometry << " " << i;
   }
   // Out of order: a frame other than the announced one, or a dropped scan while frames wait.
   ThreadsBackend threads(2);
@@ -277,7 +279,8 @@ TEST(SlamSessionAnnounce, TheFrontEndRunsAheadOnTheThreadsWithTheSameBits) {
   session.Announce(drive.frames[0]);
   session.Announce(drive.frames[1]);
   EXPECT_THROW(session.Add(drive.frames[1]), std::logic_error);
-  EXPECT_THROW(session.AddOdometry(drive.frames[0].scan.stamp, drive.frames[0].odometry), std::logic_error);
+  EXPECT_THROW(session.AddOdometry(drive.frames[0].scan.stamp, drive.frames[0].odometry),
+               std::logic_error);
   session.Add(drive.frames[0]);
   session.Add(drive.frames[1]);
   EXPECT_EQ(session.frames(), 2u);

@@ -87,7 +87,8 @@ void ThreadPool::ForEach(std::size_t count, const std::function<void(std::size_t
         ++shared->active;
       }
       drain(*shared);
-      std::lock_guard lock(shared->mutex);  // (held while notifying: the waiter may end right after)
+      // (held while notifying: the waiter may end right after)
+      std::lock_guard lock(shared->mutex);
       if (--shared->active == 0) shared->finished.notify_one();
     });
   drain(*shared);

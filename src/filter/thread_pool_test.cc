@@ -34,7 +34,8 @@ TEST(ThreadPool, ForEachNeitherRunsNorWaitsForOtherQueuedTasks) {
   for (int count : counts) EXPECT_EQ(count, 1);
   EXPECT_FALSE(queued_ran);
   release.set_value();
-  for (int spins = 0; spins < 2000 && !queued_ran; ++spins) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  for (int spins = 0; spins < 2000 && !queued_ran; ++spins)
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
   EXPECT_TRUE(queued_ran);
 }
 
@@ -53,7 +54,8 @@ TEST(ThreadsBackend, BackgroundJobsRunBesideTheCallerAndWaitRethrows) {
   go_on.set_value();  // reached only because Background returned before its job ended
   backend.WaitBackground();
   EXPECT_EQ(sum, 45u);
-  backend.Background([](const MatchingBackend::ForEachFunction&) { throw std::runtime_error("job failed"); });
+  backend.Background(
+      [](const MatchingBackend::ForEachFunction&) { throw std::runtime_error("job failed"); });
   EXPECT_THROW(backend.WaitBackground(), std::runtime_error);
   backend.WaitBackground();  // the failure was reported once
   EXPECT_FALSE(ThreadsBackend(1).ConcurrentBackground());

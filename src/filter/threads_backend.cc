@@ -38,7 +38,8 @@ void ThreadsBackend::Background(std::function<void(const ForEachFunction&)> job)
     } catch (...) {
       error = std::current_exception();
     }
-    std::lock_guard lock(background_mutex_);  // (held while notifying: the waiter may end right after)
+    // (held while notifying: the waiter may end right after)
+    std::lock_guard lock(background_mutex_);
     if (error && !background_error_) background_error_ = error;
     if (--background_pending_ == 0) background_done_.notify_all();
   });
@@ -52,9 +53,12 @@ void ThreadsBackend::WaitBackground() {
     lock.unlock();
     const bool ran = pool_.RunOne();
     lock.lock();
-    if (!ran) background_done_.wait_for(lock, std::chrono::microseconds(200), [this] { return background_pending_ == 0; });
+    if (!ran)
+      background_done_.wait_for(lock, std::chrono::microseconds(200),
+                                [this] { return background_pending_ == 0; });
   }
-  if (std::exception_ptr error = std::exchange(background_error_, nullptr)) std::rethrow_exception(error);
+  if (std::exception_ptr error = std::exchange(background_error_, nullptr))
+    std::rethrow_exception(error);
 }
 
 void ThreadsBackend::Resample(std::span<const int> parents) { ApplyParents(maps_, parents); }
