@@ -74,7 +74,17 @@ RunSummary RunSlam(const RunRequest& request) {
 
   std::filesystem::create_directories(request.out);
   BackendHandle backend = MakeBackend(request.parameters, request.spawn_workers);
-  filter::SlamSession session(request.parameters.slam, *backend.backend);
+  // The log index of every frame the session took, or kNoScan for a frame whose scan was dropped:
+  // the session matches the frames between updates against the final map from the log's scans
+  // (matched_final_map) instead of keeping a copy of them.
+  constexpr std::size_t kNoScan = static_cast<std::size_t>(-1);
+  std::vector<std::size_t> frame_scans;
+  filter::SlamSession session(
+      request.parameters.slam, *backend.backend,
+      [&log, &frame_scans](std::uint64_t frame) -> const geometry::LaserScan* {
+        if (frame >= frame_scans.size() || frame_scans[frame] == kNoScan) return nullptr;
+        return &log.frames[frame_scans[frame]].scan;
+      });
 
   RunSummary summary;
   summary.warnings = report.warnings;
@@ -100,6 +110,7 @@ RunSummary RunSlam(const RunRequest& request) {
     const auto step_start = Clock::now();
     const filter::StepOutcome outcome =
         scan_dropped ? session.AddOdometry(frame.scan.stamp, frame.odometry) : session.Add(frame);
+    frame_scans.push_back(scan_dropped ? kNoScan : i);
     const double seconds = Seconds(Clock::now() - step_start);
     slam_seconds += seconds;
     if (outcome.odometry_jump > 0.0) {

@@ -201,6 +201,8 @@ const std::vector<Entry>& Entries() {
          return nlohmann::json("odometry");
        }},
       Real("matched_odometry_noise", [](Parameters& p) -> double& { return p.slam.trajectory.matched_odometry_noise; }, 1e-3),
+      Flag("matched_final_map", [](Parameters& p) -> bool& { return p.slam.trajectory.matched_final_map; }),
+      Flag("matched_timing_noise", [](Parameters& p) -> bool& { return p.slam.trajectory.matched_timing_noise; }),
       // The links' security (ours).
       Text("secret_key", [](Parameters& p) -> std::string& { return p.security.secret_key; }),
       Flag("insecure", [](Parameters& p) -> bool& { return p.security.insecure; }),

@@ -128,7 +128,7 @@ Matrix3 Inverse(const Matrix3& m) {
 std::vector<Pose2> SmoothInterval(std::span<const Pose2> odometry,
                                   std::span<const matching::PoseGaussian> spread,
                                   std::span<const FrameMatch> matches, bool open,
-                                  const MotionModelOptions& motion) {
+                                  const MotionModelOptions& motion, const OdometryTiming& timing) {
   const std::size_t count = spread.size();
   assert(odometry.size() == count && matches.size() == count);
   std::vector<Pose2> poses(count);
@@ -153,7 +153,13 @@ std::vector<Pose2> SmoothInterval(std::span<const Pose2> odometry,
   for (std::size_t i = 0; i + 1 < count && i < count; ++i) {
     if (i + 1 > last + 1) break;
     const Pose2 increment = geometry::Relative(odometry[i], odometry[i + 1]);
-    const std::array<double, 3> sigma = MotionSigmas(increment, motion);
+    std::array<double, 3> sigma = MotionSigmas(increment, motion);
+    if (timing.jitter > 0.0) {
+      const double translation = std::sqrt(2.0) * timing.jitter * timing.speed;
+      const double rotation = std::sqrt(2.0) * timing.jitter * timing.turn_rate;
+      sigma = {std::hypot(sigma[0], translation), std::hypot(sigma[1], translation),
+               std::hypot(sigma[2], rotation)};
+    }
     // A step without motion ties its frames together firmly, but not infinitely.
     constexpr double kSmallestSigma = 1e-4;
     const auto inverse_variance = [&](std::size_t k) {
@@ -229,6 +235,38 @@ std::vector<Pose2> SmoothInterval(std::span<const Pose2> odometry,
     poses[i] = {poses[i].x + delta[i][0], poses[i].y + delta[i][1],
                 geometry::NormalizeAngle(poses[i].theta + delta[i][2])};
   return poses;
+}
+
+double StampJitter(std::span<const double> stamps) {
+  if (stamps.size() < 3) return 0.0;
+  std::vector<double> gaps(stamps.size() - 1);
+  for (std::size_t i = 0; i + 1 < stamps.size(); ++i) gaps[i] = stamps[i + 1] - stamps[i];
+  const auto median = [](std::vector<double>& values) {
+    const auto middle = values.begin() + static_cast<std::ptrdiff_t>(values.size() / 2);
+    std::nth_element(values.begin(), middle, values.end());
+    return *middle;
+  };
+  const double typical = median(gaps);
+  for (double& gap : gaps) gap = std::abs(gap - typical);
+  return 1.4826 * median(gaps) / std::sqrt(2.0);
+}
+
+OdometryTiming IntervalTiming(std::span<const Pose2> odometry, std::span<const double> stamps, double jitter) {
+  assert(odometry.size() == stamps.size());
+  OdometryTiming timing;
+  if (jitter <= 0.0 || stamps.size() < 2) return timing;
+  const double duration = stamps.back() - stamps.front();
+  if (!(duration > 0.0)) return timing;
+  double path = 0.0, turned = 0.0;
+  for (std::size_t i = 1; i < odometry.size(); ++i) {
+    const Pose2 step = geometry::Relative(odometry[i - 1], odometry[i]);
+    path += std::hypot(step.x, step.y);
+    turned += std::abs(step.theta);
+  }
+  timing.jitter = jitter;
+  timing.speed = path / duration;
+  timing.turn_rate = turned / duration;
+  return timing;
 }
 
 }  // namespace dgmap::filter

@@ -52,9 +52,30 @@ FrameMatch MatchBetweenUpdates(const grid::OccupancyGrid& local, const geometry:
 // spread poses; the frames' poses move together where the odometry is precise and follow their
 // matches where it is not, and along a direction no scan pins the odometry decides. Index 0 of
 // `odometry`, `spread` and `matches` is the interval's first update.
+//
+// `timing` adds the odometry's timing error to the motion model's noise of every increment: a
+// frame whose stamp is off by e seconds has its odometry off by the robot's velocity times e, so
+// an increment between two frames by √2 · jitter · speed (and turn rate), in quadrature. With
+// jitter 0 the motion model alone.
+struct OdometryTiming {
+  double jitter = 0.0;     // [s] the standard deviation of one stamp's error
+  double speed = 0.0;      // [m/s] the robot's mean speed over the interval
+  double turn_rate = 0.0;  // [rad/s] its mean turn rate over the interval
+};
 std::vector<geometry::Pose2> SmoothInterval(std::span<const geometry::Pose2> odometry,
                                             std::span<const matching::PoseGaussian> spread,
                                             std::span<const FrameMatch> matches, bool open,
-                                            const MotionModelOptions& motion);
+                                            const MotionModelOptions& motion,
+                                            const OdometryTiming& timing = {});
+
+// The jitter of a stream's stamps, for a sensor that samples at a fixed rate: a gap between two
+// stamps is the period plus the difference of two independent stamp errors, so the errors' spread
+// is the gaps' spread over √2. Robust (1.4826 · the median absolute deviation of the gaps) against
+// the long gaps of dropped samples; 0 for a regular stream and for fewer than three stamps.
+double StampJitter(std::span<const double> stamps);
+
+// The timing of the interval of frames with these stamps and odometry (mean speed and turn rate).
+OdometryTiming IntervalTiming(std::span<const geometry::Pose2> odometry, std::span<const double> stamps,
+                              double jitter);
 
 }  // namespace dgmap::filter

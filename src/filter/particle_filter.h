@@ -45,6 +45,13 @@ struct TrajectoryOptions {
   // model's standard deviations times this factor (1: the model's; larger trusts the matches more
   // where the scans constrain the pose; along a direction no scan pins, the odometry still decides).
   double matched_odometry_noise = 1.0;
+  // kMatched: after the run, match every scan between updates against the map of all processed
+  // scans at the best particle's final poses (instead of the window of nearby scans during the
+  // run), fused with the odometry as before. Keeps every scan of the run: offline output only.
+  bool matched_final_map = false;
+  // kMatched: the odometry's timing error (its stamps' jitter, StampJitter, times the robot's
+  // speed) is added to the motion model's noise of the increments in the smoothing.
+  bool matched_timing_noise = false;
   friend bool operator==(const TrajectoryOptions&, const TrajectoryOptions&) = default;
 };
 

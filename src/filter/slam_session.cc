@@ -5,11 +5,12 @@
 #include <cmath>
 #include <cstdio>
 #include <optional>
+#include <utility>
 
 namespace dgmap::filter {
 
-SlamSession::SlamSession(const SlamOptions& options, MatchingBackend& backend)
-    : filter_(options, backend), backend_(backend) {
+SlamSession::SlamSession(const SlamOptions& options, MatchingBackend& backend, ScanSource final_scans)
+    : filter_(options, backend), backend_(backend), final_scans_(std::move(final_scans)) {
   if (options.laser_odometry.enabled || options.laser_odometry.check)
     laser_odometry_.emplace(options.laser_odometry, options.motion, options.matcher, options.grid);
 }
@@ -55,7 +56,7 @@ StepOutcome SlamSession::Add(const geometry::SensorFrame& input) {
     processed_scans_.push_back(frame.scan);
     processed_frames_.push_back(odometry_.size() - 1);
     if (matched) MatchReadyIntervals();
-  } else if (matched && pending_.size() < kMaxPendingScans) {
+  } else if (matched && !MatchesAgainstFinalMap() && pending_.size() < kMaxPendingScans) {
     pending_.push_back({odometry_.size() - 1, frame.scan});
   }
   if (matched) match_offsets_.emplace_back();
@@ -146,6 +147,10 @@ std::vector<StampedFramePose> SlamSession::BestTrajectory() const {
     for (std::size_t frame = first + 1; frame < last; ++frame) poses[frame].pose = spread[frame - first].mean;
   }
   if (mode != BetweenUpdates::kMatched) return poses;
+  if (MatchesAgainstFinalMap()) {
+    MatchAgainstFinalMap(corrected, poses);
+    return poses;
+  }
 
   // The intervals matched during the run keep their matched poses relative to the spread ones; the
   // last ones, which too few updates followed, are matched now.
@@ -164,6 +169,56 @@ std::vector<StampedFramePose> SlamSession::BestTrajectory() const {
   for (std::size_t frame = 0; frame < poses.size(); ++frame)
     if (!poses[frame].processed) poses[frame].pose = geometry::Compose(poses[frame].pose, offsets[frame]);
   return poses;
+}
+
+bool SlamSession::MatchesAgainstFinalMap() const {
+  const TrajectoryOptions& trajectory = filter_.options().trajectory;
+  return trajectory.between_updates == BetweenUpdates::kMatched && trajectory.matched_final_map &&
+         static_cast<bool>(final_scans_);
+}
+
+void SlamSession::MatchAgainstFinalMap(std::span<const TrajectoryPoint> corrected,
+                                       std::vector<StampedFramePose>& poses) const {
+  if (corrected.empty()) return;
+  const SlamOptions& options = filter_.options();
+  std::vector<geometry::Pose2> map_poses;
+  std::vector<const geometry::LaserScan*> map_scans;
+  for (std::size_t i = 0; i < corrected.size(); ++i) {
+    map_poses.push_back(corrected[i].pose);
+    map_scans.push_back(&processed_scans_[i]);
+  }
+  const grid::OccupancyGrid map = LocalMap(map_poses, map_scans, options.matcher, options.grid);
+  MotionModelOptions odometry_noise = options.motion;
+  if (const double scale = options.trajectory.matched_odometry_noise; scale != 1.0) {
+    odometry_noise.srr *= scale;
+    odometry_noise.srt *= scale;
+    odometry_noise.str *= scale;
+    odometry_noise.stt *= scale;
+  }
+  const double jitter = options.trajectory.matched_timing_noise ? StampJitter(stamps_) : 0.0;
+  for (std::size_t k = 0; k < corrected.size(); ++k) {
+    const std::size_t first = corrected[k].frame;
+    const bool open = k + 1 == corrected.size();
+    const std::size_t last = open ? stamps_.size() - 1 : corrected[k + 1].frame;
+    // The interval's frames that have a scan: index in the interval, scan.
+    std::vector<std::pair<std::size_t, const geometry::LaserScan*>> frames;
+    for (std::size_t frame = first + 1; frame < last + (open ? 1 : 0); ++frame)
+      if (const geometry::LaserScan* scan = final_scans_(frame)) frames.emplace_back(frame - first, scan);
+    if (frames.empty()) continue;
+    const std::span<const geometry::Pose2> odometry = std::span(odometry_).subspan(first, last - first + 1);
+    const auto spread = SpreadInterval(odometry, corrected[k].pose, open ? nullptr : &corrected[k + 1].pose,
+                                       options.motion);
+    std::vector<FrameMatch> matches(odometry.size());
+    backend_.ForEach(frames.size(), [&](std::size_t i) {
+      const auto [index, scan] = frames[i];
+      matches[index] = MatchBetweenUpdates(map, spread[index].mean, *scan, options.matcher);
+    });
+    const OdometryTiming timing = IntervalTiming(odometry, std::span(stamps_).subspan(first, last - first + 1), jitter);
+    const std::vector<geometry::Pose2> smoothed =
+        SmoothInterval(odometry, spread, matches, open, odometry_noise, timing);
+    for (std::size_t index = 1; index < (open ? odometry.size() : odometry.size() - 1); ++index)
+      poses[first + index].pose = smoothed[index];
+  }
 }
 
 void SlamSession::MatchReadyIntervals() {
@@ -211,6 +266,11 @@ SlamSession::IntervalWork SlamSession::PrepareInterval(std::size_t interval, std
   if (end) work.end = end->pose;
   work.odometry.assign(odometry_.begin() + static_cast<std::ptrdiff_t>(work.first),
                        odometry_.begin() + static_cast<std::ptrdiff_t>(last + 1));
+  if (filter_.options().trajectory.matched_timing_noise) {
+    const std::size_t recent = std::min(stamps_.size(), kJitterFrames);
+    work.timing = IntervalTiming(work.odometry, std::span(stamps_).subspan(work.first, last - work.first + 1),
+                                 StampJitter(std::span(stamps_).last(recent)));
+  }
   for (const PendingScan& pending : pending_)
     if (pending.frame > work.first && pending.frame < last + (end ? 0 : 1)) work.frames.push_back(pending);
   if (work.frames.empty()) return work;
@@ -245,7 +305,7 @@ void SlamSession::MatchInterval(IntervalWork& work, const MatchingBackend::ForEa
     odometry_noise.stt *= scale;
   }
   const std::vector<geometry::Pose2> smoothed =
-      SmoothInterval(work.odometry, spread, matches, !work.end, odometry_noise);
+      SmoothInterval(work.odometry, spread, matches, !work.end, odometry_noise, work.timing);
   work.offsets.assign(count, geometry::Pose2{});
   for (std::size_t index = 1; index < (work.end ? count - 1 : count); ++index)
     work.offsets[index] = geometry::Relative(spread[index].mean, smoothed[index]);

@@ -4,6 +4,7 @@
 
 #include <cstdint>
 #include <deque>
+#include <functional>
 #include <span>
 #include <optional>
 #include <string>
@@ -22,7 +23,14 @@ struct StampedFramePose {
 
 class SlamSession {
  public:
-  SlamSession(const SlamOptions& options, MatchingBackend& backend);
+  // The scan of a frame (its index in the order the frames were added), or null when it has none
+  // (AddOdometry). An offline caller that holds its log gives this so that the frames between
+  // updates can be matched against the final map (TrajectoryOptions::matched_final_map) without
+  // the session keeping a copy of every scan.
+  using ScanSource = std::function<const geometry::LaserScan*(std::uint64_t frame)>;
+  // `final_scans`: see ScanSource; it is called only from BestTrajectory, and only with
+  // matched_final_map (then the window matching during the run is skipped).
+  SlamSession(const SlamOptions& options, MatchingBackend& backend, ScanSource final_scans = {});
   // Waits for the between-update matching the back end may still run (MatchingBackend::Background).
   ~SlamSession();
   SlamSession(const SlamSession&) = delete;
@@ -70,6 +78,9 @@ class SlamSession {
   // At most this many scans wait for their interval (a robot that stands still for long does not
   // update); the frames beyond keep their spread pose.
   static constexpr std::size_t kMaxPendingScans = 4096;
+  // matched_timing_noise: the stamps' jitter (StampJitter) is taken over at most this many of the
+  // latest frames when an interval is matched during the run (bounded cost in a long run).
+  static constexpr std::size_t kJitterFrames = 2048;
 
  private:
   struct PendingScan {
@@ -83,6 +94,7 @@ class SlamSession {
   struct IntervalWork {
     std::size_t first = 0;                  // the frame of the interval's first update
     std::vector<geometry::Pose2> odometry;  // frames first … last
+    OdometryTiming timing;                  // matched_timing_noise: the interval's, else none
     geometry::Pose2 start;
     std::optional<geometry::Pose2> end;     // the next update's pose; none when open
     std::vector<geometry::Pose2> map_poses;  // the processed scans around it, at the window's poses
@@ -125,6 +137,13 @@ class SlamSession {
   // every frame of the matched intervals its matched pose relative to its spread pose (identity
   // where not matched); intervals below next_interval_ are done.
   std::deque<PendingScan> pending_;
+  // TrajectoryOptions::matched_final_map with a ScanSource: the frames between updates are matched
+  // after the run against the final map, not during it against a window.
+  bool MatchesAgainstFinalMap() const;
+  // The poses of the frames between updates matched against the whole map of the final best
+  // trajectory (matched_final_map).
+  void MatchAgainstFinalMap(std::span<const TrajectoryPoint> corrected,
+                            std::vector<StampedFramePose>& poses) const;
   std::vector<geometry::Pose2> match_offsets_;
   std::size_t next_interval_ = 0;
   // Batches of intervals given to backend_.Background and not applied yet (a deque: a job holds a
@@ -132,6 +151,7 @@ class SlamSession {
   std::deque<std::vector<IntervalWork>> in_flight_;
   static constexpr std::size_t kMaxBackgroundBatches = 16;
   MatchingBackend& backend_;
+  ScanSource final_scans_;
 };
 
 }  // namespace dgmap::filter

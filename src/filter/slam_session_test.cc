@@ -7,6 +7,7 @@
 #include <functional>
 #include <span>
 #include <numbers>
+#include <random>
 
 #include "testing/synthetic_room.h"
 
@@ -412,6 +413,109 @@ TEST(SlamSessionDroppedScans, FramesBeforeTheFirstUpdateFollowTheOdometry) {
     EXPECT_NEAR(poses[i].pose.theta, expected.theta, 1e-12) << i;
   }
   EXPECT_TRUE(poses[3].processed);
+}
+
+// The stamps' jitter of a sensor that samples at a fixed rate: 0 for a regular stream, the
+// stamps' error spread for a jittered one, and the long gaps of dropped samples do not inflate it.
+TEST(OdometryTiming, StampJitterIsTheStampsErrorSpread) {
+  std::vector<double> regular;
+  for (int i = 0; i < 500; ++i) regular.push_back(100.0 + 0.05 * i);
+  EXPECT_EQ(StampJitter(regular), 0.0);
+  EXPECT_EQ(StampJitter(std::span(regular).first(2)), 0.0);
+  std::mt19937 random(7);
+  std::normal_distribution<double> error(0.0, 0.01);
+  std::vector<double> jittered;
+  for (int i = 0; i < 4000; ++i) {
+    if (i % 10 == 3) continue;  // every tenth sample dropped: a gap of two periods
+    jittered.push_back(0.1 * i + error(random));
+  }
+  const double jitter = StampJitter(jittered);
+  EXPECT_GT(jitter, 0.008);
+  EXPECT_LT(jitter, 0.012);
+  // The interval's mean speed and turn rate: 1 m and 0.5 rad in 2 s.
+  const std::vector<geometry::Pose2> odometry = {{0, 0, 0}, {0.5, 0, 0.25}, {0.5 + 0.5 * std::cos(0.25), 0.5 * std::sin(0.25), 0.5}};
+  const std::vector<double> stamps = {10.0, 11.0, 12.0};
+  const OdometryTiming timing = IntervalTiming(odometry, stamps, 0.03);
+  EXPECT_EQ(timing.jitter, 0.03);
+  EXPECT_NEAR(timing.speed, 0.5, 1e-9);
+  EXPECT_NEAR(timing.turn_rate, 0.25, 1e-9);
+  EXPECT_EQ(IntervalTiming(odometry, stamps, 0.0).jitter, 0.0);
+}
+
+// The timing term loosens the odometry in the smoothing: a frame follows its match further, and
+// without jitter the smoothing is the motion model's, bit for bit.
+TEST(OdometryTiming, JitterLetsTheFramesFollowTheirMatches) {
+  MotionModelOptions motion;
+  std::vector<geometry::Pose2> odometry;
+  for (int i = 0; i <= 10; ++i) odometry.push_back({0.1 * i, 0.0, 0.0});
+  const geometry::Pose2 to = odometry.back();
+  const auto spread = SpreadInterval(odometry, odometry.front(), &to, motion);
+  std::vector<FrameMatch> matches(odometry.size());
+  for (std::size_t i = 1; i + 1 < odometry.size(); ++i) {
+    matches[i].pose = spread[i].mean;
+    matches[i].information = matching::Diagonal(1e4, 1e4, 1e5);
+  }
+  matches[5].pose.y += 0.02;  // one frame's scan says it is 2 cm to the side
+  const auto plain = SmoothInterval(odometry, spread, matches, false, motion);
+  const auto none = SmoothInterval(odometry, spread, matches, false, motion, {0.0, 0.5, 0.2});
+  const auto jittered = SmoothInterval(odometry, spread, matches, false, motion, {0.05, 0.5, 0.2});
+  for (std::size_t i = 0; i < plain.size(); ++i) EXPECT_EQ(none[i], plain[i]) << i;
+  EXPECT_GT(plain[5].y, 0.0);
+  EXPECT_GT(jittered[5].y, plain[5].y + 0.002);
+  EXPECT_LT(jittered[5].y, 0.02 + 1e-9);
+}
+
+// matched_final_map with the caller's scans: the frames between updates are matched after the
+// run against the final map; the filter is the same bits, no scan is kept during the run, any
+// order of the matching gives the same bits, and the frames between are better than the
+// interpolated ones. Without a ScanSource the option changes nothing (the window, bit for bit).
+TEST(SlamSessionTrajectory, MatchedAgainstTheFinalMapFromTheCallersScans) {
+  const Drive drive = RoomDrive(150);
+  SlamOptions options = Options(BetweenUpdates::kMatched);
+  options.trajectory.matched_final_map = true;
+  const auto scans = [&drive](std::uint64_t frame) -> const geometry::LaserScan* {
+    return frame < drive.frames.size() ? &drive.frames[frame].scan : nullptr;
+  };
+  const auto run = [&](MatchingBackend& backend, SlamSession::ScanSource source) {
+    SlamSession session(options, backend, std::move(source));
+    std::size_t pending = 0;
+    for (const geometry::SensorFrame& frame : drive.frames) {
+      session.Add(frame);
+      pending = std::max(pending, session.pending_scans());
+    }
+    if (session.pending_scans() == 0 && pending == 0) return std::make_pair(session.BestTrajectory(), true);
+    return std::make_pair(session.BestTrajectory(), false);
+  };
+  InProcessBackend forwards_backend;
+  BackwardsBackend backwards_backend;
+  const auto [final_map, kept_none] = run(forwards_backend, scans);
+  const auto [backwards, kept_none_backwards] = run(backwards_backend, scans);
+  InProcessBackend plain_backend;
+  const auto [no_source, kept_none_without] = run(plain_backend, {});
+  EXPECT_TRUE(kept_none);
+  EXPECT_TRUE(kept_none_backwards);
+  EXPECT_FALSE(kept_none_without);  // without the caller's scans, the window keeps its own
+  EXPECT_GT(backwards_backend.calls, 100u);  // the final matching ran on the back end's ForEach
+  const auto window = RunSession(drive, BetweenUpdates::kMatched);
+  const auto interpolated = RunSession(drive, BetweenUpdates::kInterpolated);
+  ASSERT_EQ(final_map.size(), window.size());
+  int moved = 0;
+  for (std::size_t i = 0; i < window.size(); ++i) {
+    EXPECT_EQ(no_source[i].pose, window[i].pose) << i;
+    EXPECT_EQ(backwards[i].pose, final_map[i].pose) << i;
+    ASSERT_EQ(final_map[i].processed, window[i].processed);
+    if (window[i].processed) EXPECT_EQ(final_map[i].pose, window[i].pose) << i;
+    else moved += !(final_map[i].pose == window[i].pose);
+  }
+  EXPECT_GT(moved, 50);
+  const RelationErrors by_final = Errors(drive, final_map, 4), by_window = Errors(drive, window, 4),
+                       by_interpolation = Errors(drive, interpolated, 4);
+  std::printf("frames 4 apart: mean error final map %.4f m / %.3f°, window %.4f m / %.3f°, interpolated %.4f m / %.3f°\n",
+              by_final.mean, by_final.mean_rotation * 180 / std::numbers::pi, by_window.mean,
+              by_window.mean_rotation * 180 / std::numbers::pi, by_interpolation.mean,
+              by_interpolation.mean_rotation * 180 / std::numbers::pi);
+  EXPECT_LT(by_final.mean_rotation, 0.6 * by_interpolation.mean_rotation);
+  EXPECT_LT(by_final.mean, by_interpolation.mean);
 }
 
 }  // namespace
