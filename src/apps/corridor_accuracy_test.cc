@@ -69,7 +69,8 @@ TEST_F(CorridorAccuracyTest, WithoutTheHeadingCheckTheWheelsFail) {
 TEST_F(CorridorAccuracyTest, DefaultsHold) {
   const auto [translation, rotation] = Run("defaults", "");
   std::printf("corridor, N = 30, defaults: %.4f m, %.2f deg\n", translation, rotation);
-  // Measured 0.0198 m / 0.09° (seed 0; seeds 1 / 2: 0.0192 / 0.0200 m).
+  // Measured 0.0195 m / 0.08° (seed 0; before the final map and the timing term 0.0198 m; the
+  // 12 seeds: docs/ACCURACY.md).
   EXPECT_LE(translation, 0.02);
   EXPECT_LE(rotation, 1.0);
   const nlohmann::json stats =

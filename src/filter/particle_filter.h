@@ -46,12 +46,14 @@ struct TrajectoryOptions {
   // where the scans constrain the pose; along a direction no scan pins, the odometry still decides).
   double matched_odometry_noise = 1.0;
   // kMatched: after the run, match every scan between updates against the map of all processed
-  // scans at the best particle's final poses (instead of the window of nearby scans during the
-  // run), fused with the odometry as before. Keeps every scan of the run: offline output only.
-  bool matched_final_map = false;
+  // scans at the best particle's final poses (instead of a window of nearby scans during the
+  // run), fused with the odometry as before. Needs the caller's scans (SlamSession::ScanSource:
+  // `dgmap run` gives its log's); without them (the node) the window during the run.
+  bool matched_final_map = true;
   // kMatched: the odometry's timing error (its stamps' jitter, StampJitter, times the robot's
-  // speed) is added to the motion model's noise of the increments in the smoothing.
-  bool matched_timing_noise = false;
+  // speed) is added to the motion model's noise of the increments in the smoothing; a regular
+  // stream (jitter 0) changes nothing.
+  bool matched_timing_noise = true;
   friend bool operator==(const TrajectoryOptions&, const TrajectoryOptions&) = default;
 };
 

@@ -414,8 +414,11 @@ def basic_case(args, env, directory, processes, master):
 
     run_directory = os.path.join(directory, "run")
     run_started = time.monotonic()
+    # The node has no log to match the scans between updates against the final map with
+    # (matched_final_map): `dgmap run` without it computes what the node does.
     subprocess.run([args.dgmap, "run", args.bag, "--out", run_directory, "--odom-from-tf",
-                    "--config", parameters_file, "--max-scans", str(len(node)), "--quiet"],
+                    "--config", parameters_file, "--max-scans", str(len(node)), "--quiet",
+                    "--set", "matched_final_map=false"],
                    env=env, check=True)
     log("dgmap run --max-scans %d: %.1f s" % (len(node), time.monotonic() - run_started))
     run = read_tum(os.path.join(run_directory, "trajectory.tum"))
