@@ -8,6 +8,21 @@
 #include <utility>
 
 namespace dgmap::filter {
+namespace {
+
+// kMatched: the motion model's noise of the odometry in the smoothing, times matched_odometry_noise.
+MotionModelOptions SmoothingOdometryNoise(const SlamOptions& options) {
+  MotionModelOptions noise = options.motion;
+  if (const double scale = options.trajectory.matched_odometry_noise; scale != 1.0) {
+    noise.srr *= scale;
+    noise.srt *= scale;
+    noise.str *= scale;
+    noise.stt *= scale;
+  }
+  return noise;
+}
+
+}  // namespace
 
 SlamSession::SlamSession(const SlamOptions& options, MatchingBackend& backend, ScanSource final_scans)
     : filter_(options, backend), backend_(backend), final_scans_(std::move(final_scans)) {
@@ -188,13 +203,7 @@ void SlamSession::MatchAgainstFinalMap(std::span<const TrajectoryPoint> correcte
     map_scans.push_back(&processed_scans_[i]);
   }
   const grid::OccupancyGrid map = LocalMap(map_poses, map_scans, options.matcher, options.grid);
-  MotionModelOptions odometry_noise = options.motion;
-  if (const double scale = options.trajectory.matched_odometry_noise; scale != 1.0) {
-    odometry_noise.srr *= scale;
-    odometry_noise.srt *= scale;
-    odometry_noise.str *= scale;
-    odometry_noise.stt *= scale;
-  }
+  const MotionModelOptions odometry_noise = SmoothingOdometryNoise(options);
   const double jitter = options.trajectory.matched_timing_noise ? StampJitter(stamps_) : 0.0;
   for (std::size_t k = 0; k < corrected.size(); ++k) {
     const std::size_t first = corrected[k].frame;
@@ -297,13 +306,7 @@ void SlamSession::MatchInterval(IntervalWork& work, const MatchingBackend::ForEa
     const std::size_t index = work.frames[i].frame - work.first;
     matches[index] = MatchBetweenUpdates(local, spread[index].mean, work.frames[i].scan, options.matcher);
   });
-  MotionModelOptions odometry_noise = options.motion;
-  if (const double scale = options.trajectory.matched_odometry_noise; scale != 1.0) {
-    odometry_noise.srr *= scale;
-    odometry_noise.srt *= scale;
-    odometry_noise.str *= scale;
-    odometry_noise.stt *= scale;
-  }
+  const MotionModelOptions odometry_noise = SmoothingOdometryNoise(options);
   const std::vector<geometry::Pose2> smoothed =
       SmoothInterval(work.odometry, spread, matches, !work.end, odometry_noise, work.timing);
   work.offsets.assign(count, geometry::Pose2{});

@@ -550,7 +550,8 @@ def realtime_case(args, env, directory, processes, master):
         calibration = os.path.join(directory, "calibration")
         subprocess.run(main_cgroup.join_command() + [
             args.dgmap, "run", args.bag, "--out", calibration, "--odom-from-tf", "--config",
-            parameters_file, "--max-scans", str(len(played)), "--quiet"], env=env, check=True)
+            parameters_file, "--max-scans", str(len(played)), "--quiet",
+            "--set", "matched_final_map=false"], env=env, check=True)  # as the node (no log)
         import json
         with open(os.path.join(calibration, "stats.json")) as f:
             offline = json.load(f)
