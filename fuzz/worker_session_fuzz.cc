@@ -57,7 +57,7 @@ class Driver {
   Driver(const dgmap::fuzz::ScriptHeader& header, Time start)
       : cache_(kCacheBytes),
         session_(
-            kRun, StartPackage(header), start, cache_,
+            kRun, StartPackage(header), cache_,
             [](double busy) {
               wire::WorkerLoad load;
               load.set_busy_seconds(busy);

@@ -139,12 +139,14 @@ BackendHandle MakeBackend(const config::Parameters& parameters, int spawn_worker
     options.endpoints = endpoints;
     options.security = security;
     options.local_threads = distributed.local_workers;
+    options.heartbeat = std::chrono::milliseconds(distributed.heartbeat_ms);
     backend = transport::MakeBackend(options);
   } else {
     transport::StatefulOptions options;
     options.endpoints = endpoints;
     options.security = security;
     options.local_threads = distributed.local_workers;
+    options.heartbeat = std::chrono::milliseconds(distributed.heartbeat_ms);
     options.split = distributed.split;
     backend = transport::MakeBackend(options);
   }

@@ -33,6 +33,7 @@ struct RunArguments {
   std::string mode;
   std::string workers;
   std::optional<int> local_workers;
+  std::optional<int> heartbeat_ms;
   std::optional<int> spawn_workers;
   std::string split;
   std::string secret_key;
@@ -67,6 +68,8 @@ void Setup(CLI::App& program) {
   run->add_flag("--insecure", arguments->insecure,
                 "plaintext links without authentication (a trusted network only)");
   run->add_option("--local-workers", arguments->local_workers, "matching threads on this computer");
+  run->add_option("--heartbeat-ms", arguments->heartbeat_ms,
+                  "ping a worker sent nothing this long (default 1000 ms; 0: never)");
   run->add_option("--spawn-workers", arguments->spawn_workers, "start K worker processes on loopback");
   run->add_option("--split", arguments->split, "stateful: auto or counts per worker, e.g. 10,10,10");
   run->add_option("--scan-topic", arguments->read.bag.scan_topic, "bag: LaserScan topic");
@@ -132,6 +135,8 @@ void Setup(CLI::App& program) {
     if (arguments->local_workers)
       config::SetParameter(p, "local_workers", std::to_string(*arguments->local_workers), "--local-workers");
     if (!arguments->split.empty()) config::SetParameter(p, "split", arguments->split, "--split");
+    if (arguments->heartbeat_ms)
+      config::SetParameter(p, "heartbeat_ms", std::to_string(*arguments->heartbeat_ms), "--heartbeat-ms");
     if (!arguments->secret_key.empty())
       config::SetParameter(p, "secret_key", arguments->secret_key, "--secret-key");
     if (arguments->insecure) config::SetParameter(p, "insecure", "true", "--insecure");

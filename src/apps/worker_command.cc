@@ -27,7 +27,7 @@ struct WorkerArguments {
   int max_message_mb = 32;
   bool quiet = false;
   security::WorkerSecuritySettings security;
-  int session_idle_seconds = 120;
+  int session_idle_seconds = 10;
   struct {
     int heartbeat_interval_ms = 1000;
     int heartbeat_timeout_ms = 5000;
@@ -62,7 +62,8 @@ void Setup(CLI::App& program) {
   worker
       ->add_option("--session-idle-s", arguments->session_idle_seconds,
                    "a main robot silent this long loses its session and cached maps here "
-                   "(default 120 s), whatever its session is doing")
+                   "(default 10 s), whatever its session is doing; a live one pings every "
+                   "second (its --heartbeat-ms), also when it processes no scans")
       ->check(CLI::Range(1, 86400));
   worker
       ->add_option("--heartbeat-ms", arguments->liveness.heartbeat_interval_ms,

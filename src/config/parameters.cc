@@ -163,6 +163,7 @@ const std::vector<Entry>& Entries() {
        [](Parameters& p, const std::string& value, std::string_view) { p.distributed.workers = SplitList(value); },
        [](const Parameters& p) { return nlohmann::json(p.distributed.workers); }},
       Integer("local_workers", [](Parameters& p) -> int& { return p.distributed.local_workers; }, 0, 1024),
+      Integer("heartbeat_ms", [](Parameters& p) -> int& { return p.distributed.heartbeat_ms; }, 0, 60000),
       {"split",
        [](Parameters& p, const std::string& value, std::string_view origin) {
          std::vector<int> counts;

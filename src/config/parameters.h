@@ -45,6 +45,9 @@ struct DistributedOptions {
   std::vector<std::string> workers;  // ZeroMQ endpoints of remote workers
   int local_workers = 0;  // threads of the main robot that match too (threads: 0 = one per core)
   std::vector<int> split;  // stateful: particles per worker ("10,10,10"); empty: "auto"
+  // A live worker sent nothing this long is pinged, so that it keeps this run's session and
+  // maps while no scans come (its `--session-idle-s` must be longer); 0: never.
+  int heartbeat_ms = 1000;
 };
 
 // How the links to workers are secured (docs/SECURITY.md): a CURVE key pair, or plaintext.

@@ -159,6 +159,7 @@ std::vector<Parameter> ReadPrivateParameters(const ros::NodeHandle& private_nh,
       throw std::runtime_error(
           "unknown ROS parameter " + full_name +
           " (dgmap_node takes slam_gmapping's parameters, mode, workers, local_workers, "
+          "heartbeat_ms, "
           "spawn_workers, split, secret_key, insecure, seed, trajectory_file, scan_queue_size, "
           "keep_scan_angles, "
           "tf_timeout, worker_program)");

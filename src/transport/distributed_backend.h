@@ -36,6 +36,7 @@ struct StatelessOptions {
   int local_threads = 0;  // executors that match in this process (shared memory)
   std::chrono::milliseconds request_timeout{2000};
   std::chrono::milliseconds retry_interval{250};  // a silent worker is pinged this often
+  std::chrono::milliseconds heartbeat{1000};      // a live worker sent nothing this long: pinged
   std::chrono::milliseconds join_wait{1500};      // Start waits this long for first Pongs
   int pipeline_depth = 2;                         // requests a requester keeps at its worker
   int batch = 0;  // particles per WorkPackage at most (0: from N and the workers, 1 to 8)
@@ -49,6 +50,9 @@ struct StatefulPolicy {
   std::chrono::milliseconds resend_after{150};   // silent this long: resend over the control link
   std::chrono::milliseconds timeout{2000};       // silent this long: the worker is dead
   std::chrono::milliseconds ping_interval{250};  // absent and dead workers are pinged this often
+  // A live worker sent nothing on its control link this long is pinged (0: never), so that its
+  // session outlives scans that do not come (a robot standing still), but not this process.
+  std::chrono::milliseconds heartbeat{1000};
   int rebalance_interval = 8;                    // syncs between "auto" split decisions
   std::vector<int> split;  // particles per worker in endpoint order, the rest local; empty: auto
   int local_threads = 0;   // the main robot's own share (and who rescues)

@@ -116,16 +116,37 @@ std::optional<wire::Pong> PingWorker(zmq::context_t& context, const std::string&
   return reply->pong();
 }
 
+// The application heartbeat: a main robot that processes no scans (no filter update comes: a
+// robot standing still) keeps its session, pinging every 500 ms; killed, it loses it within the
+// idle limit.
 TEST(Faults, AMainRobotKilledLeavesNoSessionOnItsWorkerAfterTheIdleLimit) {
   std::vector<WorkerProcess> workers;
   workers.push_back(test::SpawnWorker({"--quiet", "--session-idle-s", "2"}));
   const dgmap::testing::TemporaryDirectory scratch("dgmap_fault_main");  // removed pass or fail
   const std::filesystem::path out = scratch.path() / "out";
   dgmap::testing::ChildProcess main = dgmap::testing::ChildProcess::Start(
-      {test::DgmapProgram().string(), "run",
-       (dgmap::testing::DatasetsDir() / "intel" / "intel.derived.clf.gz").string(), "--out",
-       out.string(), "--quiet", "--particles", "40", "--mode", "stateful", "--workers",
-       workers[0].endpoint(), "--insecure"},
+      {test::DgmapProgram().string(),
+       "run",
+       (dgmap::testing::DatasetsDir() / "intel" / "intel.derived.clf.gz").string(),
+       "--out",
+       out.string(),
+       "--quiet",
+       "--particles",
+       "40",
+       "--mode",
+       "stateful",
+       "--workers",
+       workers[0].endpoint(),
+       "--insecure",
+       "--heartbeat-ms",
+       "500",
+       "--realtime",
+       "--set",
+       "linearUpdate=1000",
+       "--set",
+       "angularUpdate=1000",
+       "--set",
+       "temporalUpdate=-1"},
       out.string() + ".log");
   zmq::context_t context;
   std::optional<wire::Pong> pong;
@@ -134,6 +155,13 @@ TEST(Faults, AMainRobotKilledLeavesNoSessionOnItsWorkerAfterTheIdleLimit) {
     pong = PingWorker(context, workers[0].endpoint());
   }
   ASSERT_TRUE(pong && pong->sessions() == 1) << main.Output();
+  // Twice the idle limit without a filter update: the pings keep the session.
+  for (const auto alive = std::chrono::steady_clock::now();
+       std::chrono::steady_clock::now() - alive < 4s;) {
+    std::this_thread::sleep_for(250ms);
+    pong = PingWorker(context, workers[0].endpoint());
+    ASSERT_TRUE(pong && pong->sessions() == 1) << "an alive main robot lost its session";
+  }
   const std::size_t resident_in_session = dgmap::testing::ResidentBytes(workers[0].pid());
   main.Signal(SIGKILL);
   ASSERT_TRUE(main.WaitFor(2s));

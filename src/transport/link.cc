@@ -196,6 +196,27 @@ void Inbox::RunAll() {
   for (auto& then : posted) then();
 }
 
+IdleTurns::IdleTurns(std::chrono::milliseconds interval, std::function<void()> turn) {
+  if (interval.count() <= 0) return;
+  const auto wake = std::max(interval / 4, std::chrono::milliseconds(10));
+  thread_ = std::thread([this, wake, turn = std::move(turn)] {
+    std::unique_lock stop_lock(stop_mutex_);
+    while (!wake_.wait_for(stop_lock, wake, [this] { return stop_; })) {
+      const std::unique_lock lock(mutex_, std::try_to_lock);  // not while a call runs
+      if (lock) Guarded("idle turn", turn);
+    }
+  });
+}
+
+IdleTurns::~IdleTurns() {
+  {
+    std::lock_guard lock(stop_mutex_);
+    stop_ = true;
+  }
+  wake_.notify_all();
+  if (thread_.joinable()) thread_.join();
+}
+
 std::uint32_t EndpointPort(std::string_view endpoint) {
   return static_cast<std::uint32_t>(
       std::stoul(std::string(endpoint.substr(endpoint.rfind(':') + 1))));

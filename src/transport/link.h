@@ -5,6 +5,7 @@
 // here: the topics of the Stateful broadcast, polling, and the process facts workers report.
 
 #include <chrono>
+#include <condition_variable>
 #include <cstdint>
 #include <functional>
 #include <mutex>
@@ -12,6 +13,7 @@
 #include <span>
 #include <string>
 #include <string_view>
+#include <thread>
 #include <vector>
 
 #include <spdlog/spdlog.h>
@@ -144,6 +146,26 @@ class Inbox {
   int fd_;  // an eventfd
   std::mutex mutex_;
   std::vector<std::function<void()>> posted_;
+};
+
+// The main robot's loop runs only inside the back end's calls; between them (a robot standing
+// still processes no scans) this calls `turn` on a thread of its own every `interval` / 4, under
+// the lock that each of the back end's calls holds (Hold), so that the sockets are used by one
+// thread at a time (ZeroMQ allows that with a full barrier). interval 0: no thread.
+class IdleTurns {
+ public:
+  IdleTurns(std::chrono::milliseconds interval, std::function<void()> turn);
+  ~IdleTurns();
+  IdleTurns(const IdleTurns&) = delete;
+  IdleTurns& operator=(const IdleTurns&) = delete;
+  std::unique_lock<std::mutex> Hold() const { return std::unique_lock(mutex_); }
+
+ private:
+  mutable std::mutex mutex_;
+  std::mutex stop_mutex_;
+  std::condition_variable wake_;
+  bool stop_ = false;
+  std::thread thread_;
 };
 
 std::uint32_t EndpointPort(std::string_view endpoint);  // tcp://host:port → port

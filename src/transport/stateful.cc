@@ -303,8 +303,27 @@ void Coordinator::Watch(Time now) {
   }
 }
 
+void Coordinator::Heartbeat(Time now) {
+  if (policy_.heartbeat.count() <= 0) return;
+  for (int m = 0; m < static_cast<int>(members_.size()); ++m) {
+    Member& member = members_[Index(m)];
+    if (member.state != State::kLive) continue;
+    // Something went since the last look: the interval starts again.
+    if (std::exchange(member.sent, false)) {
+      member.last_ping = now;
+    } else if (now - member.last_ping >= policy_.heartbeat) {
+      wire::Envelope ping;
+      ping.mutable_ping()->set_nonce(static_cast<std::uint64_t>(m));
+      Send(m, std::move(ping));
+      member.sent = false;
+      member.last_ping = now;
+    }
+  }
+}
+
 void Coordinator::Tick(Time now) {
   PingAbsent(now);
+  Heartbeat(now);
   for (std::size_t m = 0; m < members_.size(); ++m) {
     if (members_[m].state != State::kJoining || now < members_[m].join_deadline) continue;
     spdlog::warn("stateful: worker {} answered a ping but not the StartPackage", m);
@@ -323,6 +342,8 @@ Time Coordinator::NextTimer(Time now) const {
                       member.last_heard + (member.resent ? policy_.timeout : policy_.resend_after));
     if (member.state == State::kAbsent || member.state == State::kDead)
       next = std::min(next, member.last_ping + policy_.ping_interval);
+    if (member.state == State::kLive && policy_.heartbeat.count() > 0)
+      next = std::min(next, member.last_ping + policy_.heartbeat);
   }
   return std::max(next, now);
 }

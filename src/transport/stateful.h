@@ -78,6 +78,8 @@ class Coordinator {
   void OnLocalResult(std::uint32_t slot, const matching::MatchResult& result, double busy,
                      Time now);
   void Tick(Time now);
+  // Pings the live members sent nothing since an interval; also between the back end's calls.
+  void Heartbeat(Time now);
   Time NextTimer(Time now) const;
   Output TakeOutput() { return std::exchange(out_, {}); }
 
@@ -95,7 +97,8 @@ class Coordinator {
     std::uint64_t instance = 0;
     bool answering = false;
     Time last_heard{}, last_ping{}, opened{}, join_deadline{}, published{}, completed{};
-    double rate = 0.0;                 // particles per second, 0: not measured yet
+    bool sent = false;  // on the control link since the last heartbeat (at last_ping)
+    double rate = 0.0;  // particles per second, 0: not measured yet
     std::vector<std::uint32_t> slots;  // of the step
     std::size_t received = 0;
     double busy = 0.0;
@@ -109,7 +112,10 @@ class Coordinator {
   };
   static std::size_t Index(int member) { return static_cast<std::size_t>(member); }
 
-  void Send(int m, wire::Envelope envelope) { out_.control.push_back({m, std::move(envelope)}); }
+  void Send(int m, wire::Envelope envelope) {
+    members_[Index(m)].sent = true;
+    out_.control.push_back({m, std::move(envelope)});
+  }
   void PingAbsent(Time now);
   void Join(int m, Time now);
   void DeclareDead(int m, const char* why);

@@ -70,6 +70,7 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
   }
 
   ~StatefulBackend() override {
+    const auto hold = idle.Hold();
     for (std::size_t m = 0; coordinator && m < controls.size(); ++m) {
       wire::Envelope goodbye;
       goodbye.mutable_end_session();
@@ -79,6 +80,7 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
 
   void Start(int particle_count, const matching::MatcherOptions& matcher_options,
              const grid::GridOptions& grid) override {
+    const auto hold = idle.Hold();
     if (std::accumulate(options.split.begin(), options.split.end(), 0) > particle_count)
       throw std::invalid_argument("the split hands out more than " +
                                   std::to_string(particle_count) + " particles");
@@ -104,6 +106,7 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
 
   std::vector<matching::MatchResult> ProcessParticles(
       const filter::ScanStep& scan_step, std::span<const filter::ParticleWork> w) override {
+    const auto hold = idle.Hold();
     step_scan = std::make_shared<const StepScan>(
         StepScan{scan_step.sequence, *scan_step.scan, *scan_step.prepared});
     step_match = scan_step.match;
@@ -117,10 +120,12 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
   }
 
   void Resample(std::span<const int> parents) override {
+    const auto hold = idle.Hold();
     coordinator->BeginSync({parents.begin(), parents.end()}, false, Clock::now());
     while (!coordinator->SyncDone()) Turn();
   }
   const grid::OccupancyGrid& Map(int slot) override {
+    const auto hold = idle.Hold();
     Flush(static_cast<std::size_t>(slot));
     return container[static_cast<std::size_t>(slot)].map.grid();
   }
@@ -132,6 +137,7 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
   }
 
   nlohmann::json AccountingJson() const override {
+    const auto hold = idle.Hold();
     nlohmann::json json = accounting.ToJson();
     json["run_id"] = run_id_;
     json["split"] = coordinator ? coordinator->Split() : std::vector<int>{};
@@ -146,6 +152,15 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
 
  private:
   // --- the loop ----------------------------------------------------------------------------------
+
+  // Between calls, on the idle thread: the heartbeat. What comes back (Pongs) is dropped: joins
+  // and everything else wait for the next call.
+  void IdleTurn() {
+    if (!coordinator) return;
+    coordinator->Heartbeat(Clock::now());
+    Execute(coordinator->TakeOutput());
+    for (Link& control : controls) control.Drain([](const Frame&) {});
+  }
 
   void Turn() {
     Execute(coordinator->TakeOutput());
@@ -286,7 +301,8 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
 
   Inbox inbox;
   bool ran_task = false;
-  filter::ThreadPool pool;  // last: its threads end before what their tasks use
+  filter::ThreadPool pool;  // its threads end before what their tasks use
+  IdleTurns idle{options.heartbeat, [this] { IdleTurn(); }};  // ends first
 };
 
 }  // namespace

@@ -324,5 +324,33 @@ TEST_F(Coordination, StepsNearTwoToTheSixtyFourWrapAround) {
   EXPECT_EQ(store_.accepted.size(), 18u);
 }
 
+TEST_F(Coordination, BetweenStepsEachLiveWorkerIsPingedOncePerHeartbeatInterval) {
+  StartAndJoin();
+  Step(0);
+  Sync();
+  int pings[2] = {0, 0};
+  // As the idle thread does while no scans come: the heartbeat every 100 ms, for 10 s.
+  for (int ms = 100; ms <= 10000; ms += 100) {
+    now_ += milliseconds(100);
+    coordinator_->Heartbeat(now_);
+    for (const auto& message : coordinator_->TakeOutput().control) {
+      EXPECT_TRUE(message.envelope.has_ping());
+      ++pings[message.member];
+    }
+  }
+  // The handshake's control messages went just before: the first ping at 1.1 s, then each second.
+  EXPECT_EQ(pings[0], 9);
+  EXPECT_EQ(pings[1], 9);
+  workers_[1].silent = true;
+  Step(1);
+  Advance(2100);  // dead: no WorkReply
+  ASSERT_FALSE(coordinator_->live(1));
+  for (int ms = 0; ms < 3000; ms += 100) {
+    now_ += milliseconds(100);
+    coordinator_->Heartbeat(now_);
+    for (const auto& message : coordinator_->TakeOutput().control) EXPECT_EQ(message.member, 0);
+  }
+}
+
 }  // namespace
 }  // namespace dgmap::transport

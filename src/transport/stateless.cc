@@ -54,7 +54,7 @@ void Requester::NextWindow(Time now) {
 }
 
 bool Requester::WantsPing(Time now) {
-  if (live_) return false;
+  if (live_) return Heartbeat() <= now;
   if (now >= window_end_) NextWindow(now);  // no Pong in the last window
   return !pinged_ && now >= ping_at_;
 }
@@ -62,6 +62,7 @@ bool Requester::WantsPing(Time now) {
 void Requester::Pinged(Time now, bool sent) {
   if (sent) {
     pinged_ = true;
+    last_sent_ = now;
   } else {
     ping_at_ = now + std::chrono::milliseconds(10);  // not connected yet: try again soon
   }
@@ -75,6 +76,7 @@ bool Requester::OnPong() {
 
 void Requester::Sent(std::vector<int> slots, std::uint64_t id, Time now) {
   flight_.push_back({std::move(slots), id, now, 0});
+  last_sent_ = now;
 }
 
 Requester::Answer Requester::OnReply(const wire::Envelope& reply, std::uint64_t step) {
@@ -102,6 +104,7 @@ Requester::Answer Requester::OnReply(const wire::Envelope& reply, std::uint64_t 
 void Requester::Resent(Request& request, std::uint64_t id, Time now) {
   request.id = id;
   request.sent = now;
+  last_sent_ = now;
 }
 
 void Requester::Completed(const Request& request) {
@@ -129,7 +132,13 @@ Time Requester::NextTimer() const {
   if (!live_) return pinged_ ? window_end_ : ping_at_;
   Time oldest = Time::max();
   for (const Request& request : flight_) oldest = std::min(oldest, request.sent);
-  return oldest == Time::max() ? oldest : oldest + times_.timeout;
+  return oldest == Time::max() ? Heartbeat() : oldest + times_.timeout;
+}
+
+Time Requester::Heartbeat() const {
+  // Requests in flight have their timeout (and the worker heard us when they went).
+  if (times_.heartbeat.count() <= 0 || !flight_.empty()) return Time::max();
+  return last_sent_ + times_.heartbeat;
 }
 
 }  // namespace dgmap::transport

@@ -34,6 +34,8 @@ class WorkQueue {
 struct RequesterTimes {
   std::chrono::milliseconds timeout{2000};        // a request unanswered this long: failed
   std::chrono::milliseconds retry_interval{250};  // an absent worker is pinged this often
+  // A live worker sent nothing this long is pinged, so that it knows we are alive (0: never).
+  std::chrono::milliseconds heartbeat{1000};
   int pipeline_depth = 2;  // requests kept at the worker (it starts on the next meanwhile)
 };
 
@@ -60,7 +62,8 @@ class Requester {
   bool HasRoom() const { return live_ && static_cast<int>(flight_.size()) < times_.pipeline_depth; }
   const std::vector<Request>& in_flight() const { return flight_; }
 
-  // Absent: whether a Ping is due now; the loop says whether it could send it.
+  // Whether a Ping is due now: absent, to find the worker; live, the heartbeat (nothing sent and
+  // nothing in flight for an interval). The loop says whether it could send it.
   bool WantsPing(Time now);
   void Pinged(Time now, bool sent);
   // The worker answers a ping: true if it has just (re)joined (a new peer: it may have restarted).
@@ -80,6 +83,7 @@ class Requester {
 
  private:
   void NextWindow(Time now);
+  Time Heartbeat() const;  // when the next heartbeat Ping is due (live)
 
   RequesterTimes times_;
   bool live_ = false;
@@ -88,6 +92,7 @@ class Requester {
   Time window_end_{};  // the current probe window: one Ping, then wait for its Pong until here
   Time ping_at_{};
   bool pinged_ = false;
+  Time last_sent_{};  // anything, for the heartbeat
 };
 
 }  // namespace dgmap::transport

@@ -75,7 +75,7 @@ class StatelessBackend final : public DistributedBackend {
         accounting("stateless", options.endpoints),
         local_busy(static_cast<std::size_t>(std::max(0, options.local_threads)), false),
         pool(std::max(0, options.local_threads)) {
-    const RequesterTimes times{options.request_timeout, options.retry_interval,
+    const RequesterTimes times{options.request_timeout, options.retry_interval, options.heartbeat,
                                options.pipeline_depth};
     for (const std::string& endpoint : options.endpoints) {
       const int index = static_cast<int>(remotes.size());
@@ -91,6 +91,7 @@ class StatelessBackend final : public DistributedBackend {
   }
 
   ~StatelessBackend() override {
+    const auto hold = idle.Hold();
     // Tell the workers they may forget this run's patches (best effort, nobody waits).
     for (Remote& remote : remotes) {
       wire::Envelope goodbye;
@@ -101,6 +102,7 @@ class StatelessBackend final : public DistributedBackend {
 
   void Start(int particle_count, const matching::MatcherOptions& matcher_options,
              const grid::GridOptions& grid_options) override {
+    const auto hold = idle.Hold();
     matcher = matcher_options;
     SetOptions(options_package, matcher, grid_options);
     maps.assign(static_cast<std::size_t>(particle_count), SlotMap(grid_options));
@@ -117,6 +119,7 @@ class StatelessBackend final : public DistributedBackend {
 
   std::vector<matching::MatchResult> ProcessParticles(
       const filter::ScanStep& scan_step, std::span<const filter::ParticleWork> w) override {
+    const auto hold = idle.Hold();
     step = &scan_step;
     work = w;
     scan_proto = ToProto(*scan_step.scan);
@@ -143,16 +146,19 @@ class StatelessBackend final : public DistributedBackend {
   }
 
   void Resample(std::span<const int> parents) override {
+    const auto hold = idle.Hold();
     filter::ApplyParents(maps, parents);
     filter::ApplyParents(last_executor, parents);
     for (std::size_t slot = 0; slot < parents.size(); ++slot)
       if (parents[slot] != static_cast<int>(slot)) maps[slot].made_at.reset();
   }
   const grid::OccupancyGrid& Map(int slot) override {
+    const auto hold = idle.Hold();
     return maps[static_cast<std::size_t>(slot)].Materialize().grid();
   }
 
   nlohmann::json AccountingJson() const override {
+    const auto hold = idle.Hold();
     nlohmann::json json = accounting.ToJson();
     json["run_id"] = run_id_;
     return json;
@@ -183,8 +189,9 @@ class StatelessBackend final : public DistributedBackend {
     return alive;
   }
 
-  // One turn: pings, time-outs and new requests; local work; then waiting for what comes back.
-  void Turn() {
+  // One turn: pings, time-outs and new requests; local work; then waiting for what comes back
+  // (between calls, on the idle thread: the heartbeat, and no waiting).
+  void Turn(bool wait = true) {
     Time now = Clock::now();
     Time next = now + std::chrono::milliseconds(10);
     for (Remote& remote : remotes) {
@@ -203,7 +210,7 @@ class StatelessBackend final : public DistributedBackend {
     std::vector<zmq::pollitem_t> items{inbox.PollItem()};
     for (Remote& remote : remotes) items.push_back(remote.link.PollItem());
     Poll(items, std::chrono::duration_cast<std::chrono::milliseconds>(
-                    std::max(next - Clock::now(), Time::duration{})));
+                    wait ? std::max(next - Clock::now(), Time::duration{}) : Time::duration{}));
     for (Remote& remote : remotes)
       remote.link.Drain([&](Frame& frame) { OnMessage(remote, frame.envelope); },
                         [&] {  // garbage from the worker: do not trust it with more work now
@@ -444,7 +451,8 @@ class StatelessBackend final : public DistributedBackend {
 
   std::vector<bool> local_busy;
   Inbox inbox;
-  filter::ThreadPool pool;  // last: its threads end before what their tasks use
+  filter::ThreadPool pool;  // its threads end before what their tasks use
+  IdleTurns idle{options.heartbeat, [this] { Turn(/*wait=*/false); }};  // ends first
 };
 
 }  // namespace

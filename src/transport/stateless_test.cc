@@ -173,5 +173,29 @@ TEST(Requester, MissingPatchesAreSentTwiceThenEverythingThenTheWorkerHasFailed) 
   EXPECT_EQ(seen, (std::vector<Retry>{Retry::kNamed, Retry::kNamed, Retry::kEverything}));
 }
 
+TEST(Requester, ALiveWorkerSentNothingForAHeartbeatIntervalIsPinged) {
+  Requester requester = Live();  // pinged at 0
+  EXPECT_FALSE(requester.WantsPing(At(999)));
+  EXPECT_EQ(requester.NextTimer(), At(1000));
+  ASSERT_TRUE(requester.WantsPing(At(1000)));
+  requester.Pinged(At(1000), true);
+  EXPECT_FALSE(requester.WantsPing(At(1500)));
+  requester.Sent({1}, 5, At(1500));  // work is hearing from us too
+  EXPECT_FALSE(requester.WantsPing(At(2499))) << "in flight: its timeout, no heartbeat";
+  EXPECT_EQ(requester.NextTimer(), At(3500));
+  requester.Completed(requester.in_flight().front());
+  EXPECT_EQ(requester.NextTimer(), At(2500));
+  EXPECT_FALSE(requester.WantsPing(At(2499)));
+  EXPECT_TRUE(requester.WantsPing(At(2500)));
+  EXPECT_TRUE(requester.live()) << "a heartbeat is no probe";
+
+  RequesterTimes never;
+  never.heartbeat = milliseconds(0);
+  Requester quiet(never);
+  quiet.Pinged(At(0), true);
+  ASSERT_TRUE(quiet.OnPong());
+  EXPECT_FALSE(quiet.WantsPing(At(100000)));
+}
+
 }  // namespace
 }  // namespace dgmap::transport

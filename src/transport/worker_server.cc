@@ -39,10 +39,6 @@ struct WorkerServer::Impl {
     Link sub, push;
     Lease lease;  // of the sessions budget
   };
-  struct Owner {  // of a run: the key that started it
-    std::string key;
-    Lease lease;  // of the runs budget
-  };
   // A Stateless slot's last map here: the one it made at step `made_at` (its last WorkReply), or
   // an assembled map that was never processed (kNotMade). A cache, not state: it may be anything.
   struct LastMap {
@@ -54,9 +50,9 @@ struct WorkerServer::Impl {
   explicit Impl(const WorkerOptions& worker_options)
       : options(worker_options),
         session_quota(options.budgets.sessions_per_peer, options.budgets.sessions),
-        run_quota(options.budgets.runs_per_peer, options.budgets.runs),
         queue_quota(options.budgets.queued_per_peer, options.budgets.queued),
         queue_bytes_quota(options.budgets.queued_bytes / 2, options.budgets.queued_bytes),
+        runs(options.budgets.runs_per_peer, options.budgets.runs, options.session_idle),
         zap(options.security.curve()
                 ? std::make_unique<security::ZapAuthenticator>(context, options.security.allowed)
                 : nullptr),
@@ -78,7 +74,8 @@ struct WorkerServer::Impl {
       Poll(items, std::chrono::milliseconds(10));
       router.Drain([this](Frame& frame) { HandleControl(frame); });
       for (auto& [run, session] : sessions)
-        session.sub.Drain([&, &session = session](Frame& frame) {
+        session.sub.Drain([&, run = run, &session = session](Frame& frame) {
+          runs.Heard(run, Clock::now());
           Send(session, session.machine->OnMessage(frame.envelope, Clock::now()));
         });
       inbox.RunAll();
@@ -96,15 +93,20 @@ struct WorkerServer::Impl {
   // sessions' control messages (resends and Particles come this way).
   void HandleControl(Frame& frame) {
     const std::uint64_t run = frame.envelope.run_id();
-    if (!CheckOwner(run, frame)) return ReplyBusy(frame, "runs");
-    switch (frame.envelope.body_case()) {
+    const auto kind = frame.envelope.body_case();
+    // A run belongs to the key that started it; any message from that key is hearing from it.
+    const bool claims =
+        kind == wire::Envelope::kWorkPackage || kind == wire::Envelope::kStartPackage;
+    if (!runs.Admit(run, frame.peer_key, claims, KindName(frame.envelope), Clock::now()))
+      return ReplyBusy(frame, "runs");
+    switch (kind) {
       case wire::Envelope::kWorkPackage: {
         std::optional<Lease> queued = queue_quota.Lend(frame.peer_key);
         std::optional<Lease> bytes =
             queued ? queue_bytes_quota.Lend(frame.peer_key, frame.bytes) : std::nullopt;
         if (!bytes) return ReplyBusy(frame, "queued work");
         if (!FitMaps()) return ReplyBusy(frame, "map");
-        stateless_runs[run] = Clock::now();
+        runs.Hold(run);
         auto leases =
             std::make_shared<std::pair<Lease, Lease>>(std::move(*queued), std::move(*bytes));
         return pool.Post([this, leases, identity = frame.route, request = std::move(frame.envelope),
@@ -131,6 +133,7 @@ struct WorkerServer::Impl {
         return ReplyPong(frame.route, run, 0);
       case wire::Envelope::kEndSession:
         if (sessions.erase(run) > 0) spdlog::info("worker: run {:016x} ended its session", run);
+        runs.Forget(run);
         return Forget(run);
       default:
         break;
@@ -144,26 +147,6 @@ struct WorkerServer::Impl {
     } catch (const OverBudget&) {
       ReplyBusy(frame, "map");
     }
-  }
-
-  // A run belongs to the key that started it (its first WorkPackage or StartPackage): messages
-  // of that run from any other key are refused (CURVE; plaintext peers all have the key "").
-  // False: a new run that the key's or the process's budget of runs has no room for.
-  bool CheckOwner(std::uint64_t run, const Frame& frame) {
-    const auto kind = frame.envelope.body_case();
-    const bool claims =
-        kind == wire::Envelope::kWorkPackage || kind == wire::Envelope::kStartPackage;
-    auto it = owners.find(run);
-    if (it == owners.end()) {
-      std::optional<Lease> lease = claims ? run_quota.Lend(frame.peer_key) : std::nullopt;
-      if (lease) owners.emplace(run, Owner{frame.peer_key, std::move(*lease)});
-      return lease || !claims;
-    }
-    if (it->second.key != frame.peer_key)
-      throw DecodeError("a " + std::string(KindName(frame.envelope)) + " for run " +
-                        std::to_string(run) + " from key " + frame.peer_key +
-                        ", not from the key that started the run");
-    return true;
   }
 
   static wire::Envelope Busy(const wire::Envelope& request) {
@@ -180,8 +163,7 @@ struct WorkerServer::Impl {
                                           " from key " + frame.peer_key);
     wire::Envelope busy = Busy(frame.envelope);
     router.Send(busy, frame.route);
-    const std::uint64_t run = frame.envelope.run_id();
-    if (!sessions.contains(run) && !stateless_runs.contains(run)) owners.erase(run);  // unclaimed
+    runs.Refused(frame.envelope.run_id());
   }
 
   void ReplyPong(const std::string& identity, std::uint64_t run, std::uint64_t nonce) {
@@ -193,7 +175,7 @@ struct WorkerServer::Impl {
     pong.set_threads(static_cast<std::uint32_t>(std::max(1, pool.threads())));
     *pong.mutable_load() = ProcessLoad(0.0);
     pong.set_sessions(static_cast<std::uint32_t>(sessions.size()));
-    pong.set_runs(static_cast<std::uint32_t>(owners.size()));
+    pong.set_runs(static_cast<std::uint32_t>(runs.size()));
     if (auto it = sessions.find(run); it != sessions.end()) {
       pong.set_in_session(true);
       pong.set_member(it->second.machine->member());
@@ -217,8 +199,7 @@ struct WorkerServer::Impl {
     if (!lease) return false;
     const std::string address =
         "tcp://" + (host.find(':') != std::string::npos ? "[" + host + "]" : host) + ":";
-    Session session{std::make_shared<WorkerSession>(run, start, Clock::now(), cache, ProcessLoad,
-                                                    options.limits),
+    Session session{std::make_shared<WorkerSession>(run, start, cache, ProcessLoad, options.limits),
                     Link(context, zmq::socket_type::sub, "worker broadcast", options.limits, run),
                     Link(context, zmq::socket_type::push, "worker push", options.limits, run),
                     std::move(*lease)};
@@ -234,6 +215,7 @@ struct WorkerServer::Impl {
     session.machine->LimitPatches(
         [this](std::size_t n) { return FitMaps(n * sizeof(grid::Patch)); });
     sessions.insert_or_assign(run, std::move(session));
+    runs.Hold(run);
     spdlog::info(
         "worker: Stateful session for run {:016x}: member {}, epoch {}, {} particles, "
         "from step {}",
@@ -428,41 +410,25 @@ struct WorkerServer::Impl {
 
   void Forget(std::uint64_t run) {
     cache.Drop(run);
-    owners.erase(run);
     std::lock_guard lock(last_maps_mutex);
     DropLastMapsLocked(run);
   }
 
+  // A run whose main robot has been silent for the idle limit (it pings while it sends nothing
+  // else): its session, cache and maps go, also while its tasks run.
   void Expire() {
-    const auto now = Clock::now();
-    // A Stateless client that has gone quiet: forget its patches and maps.
-    for (auto it = stateless_runs.begin(); it != stateless_runs.end();) {
-      const bool idle = now - it->second > options.session_idle && !sessions.contains(it->first);
-      if (idle) Forget(it->first);
-      it = idle ? stateless_runs.erase(it) : std::next(it);
+    for (std::uint64_t run : runs.Expire(Clock::now())) {
+      spdlog::info("worker: run {:016x} silent for {} s: dropped", run,
+                   std::chrono::duration_cast<std::chrono::seconds>(options.session_idle).count());
+      sessions.erase(run);
+      Forget(run);
     }
-    for (auto it = sessions.begin(); it != sessions.end();) {
-      const WorkerSession& session = *it->second.machine;
-      // Also while processing: a session whose main robot has gone is dropped whatever it does.
-      const bool idle = now - session.last_heard() > options.session_idle;
-      if (idle) {
-        spdlog::info(
-            "worker: run {:016x} silent for {} s: session dropped", it->first,
-            std::chrono::duration_cast<std::chrono::seconds>(options.session_idle).count());
-        cache.Drop(it->first);
-        if (!stateless_runs.contains(it->first)) owners.erase(it->first);
-      }
-      it = idle ? sessions.erase(it) : std::next(it);
-    }
-    // A run claimed by a message that was then refused holds nothing: it is nobody's.
-    std::erase_if(owners, [this](const auto& owner) {
-      return !sessions.contains(owner.first) && !stateless_runs.contains(owner.first);
-    });
   }
 
   WorkerOptions options;
   // The budgets (before what holds their leases, so destroyed after it).
-  security::PeerQuota session_quota, run_quota, queue_quota, queue_bytes_quota;
+  security::PeerQuota session_quota, queue_quota, queue_bytes_quota;
+  WorkerRuns runs;
   zmq::context_t context;
   // CURVE: the ZAP handler, before every CURVE socket and destroyed after them (member order).
   std::unique_ptr<security::ZapAuthenticator> zap;
@@ -471,8 +437,6 @@ struct WorkerServer::Impl {
   PatchCache cache;
   std::uint64_t instance;
   std::map<std::uint64_t, Session> sessions;
-  std::map<std::uint64_t, Clock::time_point> stateless_runs;  // last WorkPackage of each run
-  std::map<std::uint64_t, Owner> owners;
   std::atomic<std::size_t> session_table_bytes{0};
   Inbox inbox;
 

@@ -34,8 +34,9 @@ struct WorkerOptions {
   int threads = 1;                                  // compute threads
   std::size_t cache_bytes = std::size_t{32} << 20;  // patches kept beyond what maps hold
   DecodeLimits limits;
-  // A session (or a Stateless run's maps) whose main robot has been silent this long is dropped.
-  std::chrono::milliseconds session_idle{120000};
+  // A session (or a Stateless run's maps) whose main robot has been silent this long is dropped;
+  // a live main robot pings every heartbeat interval (1 s) when it sends nothing else.
+  std::chrono::milliseconds session_idle{10000};
   // A WorkPackage still queued this long after it came is skipped: its main robot's request
   // timeout (2 s by default) has passed, and it has asked again or elsewhere.
   std::chrono::milliseconds package_deadline{2000};

@@ -9,8 +9,8 @@ namespace {
 
 }  // namespace
 
-WorkerSession::WorkerSession(std::uint64_t run, const wire::StartPackage& start, Time now,
-                             PatchCache& cache, std::function<wire::WorkerLoad(double)> load,
+WorkerSession::WorkerSession(std::uint64_t run, const wire::StartPackage& start, PatchCache& cache,
+                             std::function<wire::WorkerLoad(double)> load,
                              const DecodeLimits& limits)
     : run_(run),
       member_(start.member()),
@@ -21,12 +21,10 @@ WorkerSession::WorkerSession(std::uint64_t run, const wire::StartPackage& start,
       cache_(&cache),
       load_(std::move(load)),
       limits_(limits),
-      last_heard_(now),
       step_(start.next_step()) {}
 
 SessionOutput WorkerSession::OnMessage(const wire::Envelope& envelope, Time now) {
   SessionOutput out;
-  last_heard_ = now;
   Dispatch(envelope, now, out);
   return out;
 }
@@ -297,6 +295,44 @@ void WorkerSession::RequestRecovery(Time now, SessionOutput& out) {
   recover.set_epoch(epoch_);
   recover.set_step(step_);
   out.push.push_back(std::move(envelope));
+}
+
+bool WorkerRuns::Admit(std::uint64_t run, const std::string& key, bool claims,
+                       std::string_view kind, Time now) {
+  auto it = runs_.find(run);
+  if (it == runs_.end()) {
+    if (!claims) return true;
+    std::optional<security::PeerQuota::Lease> lease = quota_.Lend(key);
+    if (lease) runs_.emplace(run, Run{key, std::move(*lease), now});
+    return lease.has_value();
+  }
+  if (it->second.key != key)
+    Refuse("a " + std::string(kind) + " for run " + std::to_string(run) + " from key " + key +
+           ", not from the key that started the run");
+  it->second.last_heard = now;
+  return true;
+}
+
+void WorkerRuns::Heard(std::uint64_t run, Time now) {
+  if (auto it = runs_.find(run); it != runs_.end()) it->second.last_heard = now;
+}
+
+void WorkerRuns::Hold(std::uint64_t run) {
+  if (auto it = runs_.find(run); it != runs_.end()) it->second.holds = true;
+}
+
+void WorkerRuns::Refused(std::uint64_t run) {
+  if (auto it = runs_.find(run); it != runs_.end() && !it->second.holds) runs_.erase(it);
+}
+
+std::vector<std::uint64_t> WorkerRuns::Expire(Time now) {
+  std::vector<std::uint64_t> expired;
+  std::erase_if(runs_, [&](const auto& entry) {
+    const bool idle = now - entry.second.last_heard > idle_;
+    if (idle) expired.push_back(entry.first);
+    return idle;
+  });
+  return expired;
 }
 
 }  // namespace dgmap::transport

@@ -14,11 +14,13 @@
 #include <chrono>
 #include <cstdint>
 #include <functional>
+#include <map>
 #include <memory>
 #include <optional>
 #include <unordered_map>
 #include <vector>
 
+#include "security/peer_quota.h"
 #include "transport/patch_sync.h"
 #include "transport/validate.h"
 
@@ -44,7 +46,7 @@ class WorkerSession {
   static constexpr std::chrono::milliseconds kRecoverGap{50};  // between two Recover requests
 
   // load(busy): the process clocks for the last WorkReply of a step (the CPU load figures).
-  WorkerSession(std::uint64_t run, const wire::StartPackage& start, Time now, PatchCache& cache,
+  WorkerSession(std::uint64_t run, const wire::StartPackage& start, PatchCache& cache,
                 std::function<wire::WorkerLoad(double busy)> load, const DecodeLimits& limits = {});
 
   // Throws DecodeError for a message that does not fit (the loop's error boundary logs it).
@@ -62,7 +64,6 @@ class WorkerSession {
   matching::MatchResult Compute(const SessionTask& task);
 
   bool processing() const { return phase_ == Phase::kProcessing; }
-  Time last_heard() const { return last_heard_; }
   std::uint64_t run() const { return run_; }
   std::uint32_t member() const { return member_; }
   std::uint32_t epoch() const { return epoch_; }
@@ -104,7 +105,6 @@ class WorkerSession {
   std::function<wire::WorkerLoad(double)> load_;
   std::function<bool(std::size_t)> room_;
   DecodeLimits limits_;
-  Time last_heard_{};
   Time last_recover_{};
 
   Phase phase_ = Phase::kAwaitSync;
@@ -127,6 +127,43 @@ class WorkerSession {
   double unsent_busy_ = 0.0;
   Time first_unsent_{};
   std::optional<std::uint64_t> finished_step_;
+};
+
+// The runs a worker keeps anything for (docs/SECURITY.md, "Liveness" and "Budgets"): which key
+// started each (its first WorkPackage or StartPackage), and when its main robot was last heard.
+// Every message of a run from that key is hearing from it, a Ping included: a main robot that is
+// alive pings while it sends nothing else (a robot standing still), so a run silent for the idle
+// limit has lost its main robot, whatever its session is doing.
+class WorkerRuns {
+ public:
+  WorkerRuns(std::size_t per_peer, std::size_t total, std::chrono::milliseconds idle)
+      : quota_(per_peer, total), idle_(idle) {}
+
+  // A message of `run` from `key` (plaintext peers all have the key ""). Throws DecodeError when
+  // another key started the run; false when it claims (`claims`: a WorkPackage or StartPackage)
+  // a new run that the key's or the process's budget of runs has no room for. A message of a run
+  // that is not here and does not claim it (a Ping) changes nothing.
+  bool Admit(std::uint64_t run, const std::string& key, bool claims, std::string_view kind,
+             Time now);
+  void Heard(std::uint64_t run, Time now);  // on the run's broadcast (from its main robot)
+  void Hold(std::uint64_t run);             // it keeps something here now
+  void Refused(std::uint64_t run);          // its claim was refused: nobody's if it holds nothing
+  void Forget(std::uint64_t run) { runs_.erase(run); }
+  // The runs silent longer than the idle limit, forgotten.
+  std::vector<std::uint64_t> Expire(Time now);
+  bool contains(std::uint64_t run) const { return runs_.contains(run); }
+  std::size_t size() const { return runs_.size(); }
+
+ private:
+  struct Run {
+    std::string key;
+    security::PeerQuota::Lease lease;  // of the runs budget
+    Time last_heard;
+    bool holds = false;
+  };
+  security::PeerQuota quota_;  // before runs_: it outlives their leases
+  std::chrono::milliseconds idle_;
+  std::map<std::uint64_t, Run> runs_;
 };
 
 }  // namespace dgmap::transport

@@ -73,7 +73,7 @@ class Session : public ::testing::Test {
     SetOptions(start, {}, {});
     start.set_next_step(next_step);
     return WorkerSession(
-        99, start, At(0), cache,
+        99, start, cache,
         [](double busy) {
           wire::WorkerLoad load;
           load.set_busy_seconds(busy);
@@ -298,6 +298,52 @@ TEST_F(Session, AnIndexMessageWhoseCopiesPassTheTableLimitIsRefusedAndChangesNot
   ASSERT_EQ(out.push.size(), 1u);
   EXPECT_EQ(out.push[0].resample_message().missing_size(), 0);
   EXPECT_EQ(session.held(), 2u);
+}
+
+// The application heartbeat, the worker's side (docs/SECURITY.md, "Liveness and timeouts").
+TEST(WorkerRuns, AMainRobotThatPingsKeepsItsRunsAndOneThatStopsLosesThemAtTheIdleLimit) {
+  WorkerRuns runs(4, 16, milliseconds(10000));
+  ASSERT_TRUE(runs.Admit(1, "k", true, "StartPackage", At(0)));
+  ASSERT_TRUE(runs.Admit(2, "k", true, "WorkPackage", At(0)));
+  runs.Hold(1);
+  runs.Hold(2);
+  // Run 1's main robot processes no scans but pings every second; run 2's has died.
+  for (int s = 1; s <= 60; ++s) {
+    EXPECT_TRUE(runs.Admit(1, "k", false, "Ping", At(1000 * s)));
+    const std::vector<std::uint64_t> expired = runs.Expire(At(1000 * s));
+    EXPECT_EQ(expired, s == 11 ? std::vector<std::uint64_t>{2} : std::vector<std::uint64_t>{})
+        << "at " << s << " s";
+  }
+  EXPECT_TRUE(runs.contains(1));
+  EXPECT_TRUE(runs.Expire(At(70000)).empty()) << "silent for the idle limit, not longer";
+  EXPECT_EQ(runs.Expire(At(70001)), std::vector<std::uint64_t>{1});
+  EXPECT_EQ(runs.size(), 0u);
+}
+
+TEST(WorkerRuns, APingOfARunThatIsNotHereOrFromAnotherKeyChangesNothing) {
+  WorkerRuns runs(4, 16, milliseconds(10000));
+  ASSERT_TRUE(runs.Admit(1, "k", true, "StartPackage", At(0)));
+  runs.Hold(1);
+  EXPECT_TRUE(runs.Admit(2, "k", false, "Ping", At(5000))) << "answered, nothing kept";
+  EXPECT_FALSE(runs.contains(2));
+  EXPECT_THROW(runs.Admit(1, "other", false, "Ping", At(9000)), DecodeError);
+  runs.Heard(3, At(9000));  // a broadcast of a run that is not here
+  EXPECT_EQ(runs.size(), 1u);
+  EXPECT_TRUE(runs.Expire(At(10000)).empty());
+  EXPECT_EQ(runs.Expire(At(10001)), std::vector<std::uint64_t>{1}) << "the foreign Ping kept it";
+}
+
+TEST(WorkerRuns, ANewRunPastItsBudgetIsRefusedAndARefusedClaimThatHoldsNothingIsNobodys) {
+  WorkerRuns runs(1, 16, milliseconds(10000));
+  ASSERT_TRUE(runs.Admit(1, "k", true, "WorkPackage", At(0)));
+  EXPECT_FALSE(runs.Admit(2, "k", true, "WorkPackage", At(0))) << "one run per peer";
+  EXPECT_TRUE(runs.Admit(1, "k", true, "WorkPackage", At(1))) << "its own run again";
+  runs.Refused(1);  // e.g. Busy for the queue: it holds nothing yet
+  EXPECT_FALSE(runs.contains(1));
+  ASSERT_TRUE(runs.Admit(2, "k", true, "StartPackage", At(2))) << "the lease was given back";
+  runs.Hold(2);
+  runs.Refused(2);
+  EXPECT_TRUE(runs.contains(2));
 }
 
 }  // namespace
