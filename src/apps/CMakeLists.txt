@@ -8,7 +8,8 @@ file(GLOB DGMAP_COMMAND_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_
 # Starting `dgmap worker` processes (--spawn-workers, and the transport tests).
 add_library(dgmap_worker_process worker_process.cc)
 target_link_libraries(dgmap_worker_process PRIVATE dgmap_warnings)
-add_library(dgmap_run run_pipeline.cc realtime_replay.cc backend_factory.cc progress.cc stop_signals.cc)
+add_library(dgmap_run run_pipeline.cc realtime_replay.cc backend_factory.cc progress.cc stop_signals.cc
+  process_setup.cc)
 target_compile_definitions(dgmap_run PRIVATE DGMAP_VERSION="${PROJECT_VERSION}")
 target_link_libraries(dgmap_run PUBLIC dgmap_app_libraries dgmap_worker_process spdlog::spdlog
   PRIVATE dgmap_warnings)

@@ -7,6 +7,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include "apps/process_setup.h"
 #include "apps/worker_process.h"
 #include "filter/threads_backend.h"
 #include "security/link_security.h"
@@ -122,8 +123,8 @@ BackendHandle MakeBackend(const config::Parameters& parameters, int spawn_worker
         "--split has " + std::to_string(distributed.split.size()) + " counts for " +
         std::to_string(distributed.workers.size() + static_cast<std::size_t>(spawn_workers)) +
         " workers");
-  transport::LogToStandardError(spdlog::level::warn);
-  transport::KeepFreedMemory();
+  LogToStandardError(spdlog::level::warn);
+  KeepFreedMemory();
   MainLinks links = SecureLinks(parameters, spawn_workers);
   auto spawned = std::make_shared<std::vector<WorkerProcess>>(
       SpawnWorkers(spawn_workers, worker_program.empty() ? WorkerProgram() : worker_program, links));

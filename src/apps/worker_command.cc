@@ -12,6 +12,7 @@
 #include <spdlog/spdlog.h>
 
 #include "apps/command.h"
+#include "apps/process_setup.h"
 #include "apps/stop_signals.h"
 #include "security/link_security.h"
 #include "transport/link.h"
@@ -81,7 +82,7 @@ void Setup(CLI::App& program) {
   worker->add_flag("--insecure", arguments->security.insecure,
                    "plaintext without authentication: anyone who reaches the port may use it");
   worker->callback([arguments] {
-    transport::LogToStandardError(arguments->quiet ? spdlog::level::warn : spdlog::level::info);
+    LogToStandardError(arguments->quiet ? spdlog::level::warn : spdlog::level::info);
     arguments->options.security = security::WorkerLinkSecurity(arguments->security);
     arguments->options.session_idle = std::chrono::seconds(arguments->session_idle_seconds);
     transport::LinkLiveness liveness;
@@ -97,7 +98,7 @@ void Setup(CLI::App& program) {
     arguments->options.limits.max_message_bytes =
         static_cast<std::size_t>(arguments->max_message_mb) << 20;
     signal(SIGPIPE, SIG_IGN);
-    transport::KeepFreedMemory();
+    KeepFreedMemory();
     const StopSignals stop("dgmap worker");  // ends it within 1 s, busy or not
     transport::WorkerServer server(arguments->options);
     std::printf("dgmap worker: listening on %s\n", server.endpoint().c_str());

@@ -2,12 +2,9 @@
 
 #include "transport/distributed_backend.h"
 
-#include <malloc.h>
 #include <sys/eventfd.h>
 #include <sys/resource.h>
 #include <unistd.h>
-
-#include <spdlog/sinks/stdout_color_sinks.h>
 
 #include <cerrno>
 #include <random>
@@ -22,6 +19,21 @@ void MainSecurity::Check(std::size_t endpoints) const {
                                 std::to_string(endpoints) + " workers");
   if (!links.curve() && !worker_keys.empty())
     throw std::invalid_argument("worker keys without a key pair of our own");
+}
+
+Link WorkerLink(zmq::context_t& context, const MainSecurity& security,
+                const std::vector<std::string>& endpoints, std::size_t m, const std::string& role,
+                const DecodeLimits& limits, std::uint64_t run, Accounting& accounting) {
+  Link link(context, zmq::socket_type::dealer, role + " " + endpoints[m], limits, run);
+  link.Charge(&accounting, static_cast<int>(m));
+  if (security.links.curve()) link.UseCurveClient(*security.links.own, security.worker_keys[m]);
+  return link;
+}
+
+void SayGoodbye(Link& link) {
+  wire::Envelope goodbye;
+  goodbye.mutable_end_session();
+  link.Send(goodbye);
 }
 
 std::string MemberTopic(std::uint32_t member) {
@@ -235,24 +247,12 @@ wire::WorkerLoad ProcessLoad(double busy_seconds) {
   return load;
 }
 
-void KeepFreedMemory() {
-  mallopt(M_TRIM_THRESHOLD, 512 << 20);
-  mallopt(M_TOP_PAD, 64 << 20);
-  mallopt(M_MMAP_THRESHOLD, 32 << 20);
-}
-
 std::uint64_t FreshIdentifier() {
   std::random_device device;
   std::uint64_t id = (static_cast<std::uint64_t>(device()) << 32) ^ device();
   id ^= static_cast<std::uint64_t>(getpid()) << 17;
   id ^= static_cast<std::uint64_t>(std::chrono::steady_clock::now().time_since_epoch().count());
   return id == 0 ? 1 : id;
-}
-
-void LogToStandardError(spdlog::level::level_enum level) {
-  static std::once_flag once;
-  std::call_once(once, [] { spdlog::set_default_logger(spdlog::stderr_color_mt("dgmap")); });
-  spdlog::set_level(level);
 }
 
 }  // namespace dgmap::transport

@@ -22,6 +22,7 @@
 #include "security/curve_keys.h"
 #include "security/zap_authenticator.h"
 #include "transport/accounting.h"
+#include "transport/distributed_backend.h"
 #include "transport/validate.h"
 
 namespace dgmap::transport {
@@ -168,19 +169,20 @@ class IdleTurns {
   std::thread thread_;
 };
 
+// A main robot's DEALER to worker `m` (endpoints[m]): a CURVE client of its key or plaintext,
+// charged to member m; not connected yet.
+Link WorkerLink(zmq::context_t& context, const MainSecurity& security,
+                const std::vector<std::string>& endpoints, std::size_t m, const std::string& role,
+                const DecodeLimits& limits, std::uint64_t run, Accounting& accounting);
+// Tells a worker it may forget this run (best effort, nobody waits).
+void SayGoodbye(Link& link);
+
 std::uint32_t EndpointPort(std::string_view endpoint);  // tcp://host:port → port
 
 // What workers report: user + system CPU time of this process, and its age.
 wire::WorkerLoad ProcessLoad(double busy_seconds);
 
-// The back ends and the worker copy and drop thousands of 8 KB patches per scan: keep freed memory
-// in the process instead of returning it to the kernel and faulting it back a moment later.
-void KeepFreedMemory();
-
 // A 64-bit identifier that differs between runs and processes (run ids, worker instances).
 std::uint64_t FreshIdentifier();
-
-// Sends spdlog's default logger to standard error (standard output is the worker's endpoint line).
-void LogToStandardError(spdlog::level::level_enum level = spdlog::level::info);
 
 }  // namespace dgmap::transport

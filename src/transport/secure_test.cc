@@ -132,7 +132,7 @@ class LoggedWorker {
  public:
   explicit LoggedWorker(security::AllowList allowed)
       : key_(security::KeyPair::Generate()), sink_(std::make_shared<KeptLog>()) {
-    LogToStandardError(spdlog::level::info);
+    spdlog::set_level(spdlog::level::info);
     spdlog::default_logger()->sinks().push_back(sink_);
     WorkerOptions options;
     options.endpoint = "tcp://127.0.0.1:*";

@@ -59,23 +59,15 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
     pub.Bind("tcp://*:*");
     pull.Bind("tcp://*:*");
     pub.Charge(&accounting, Accounting::kLocal);
-    for (std::size_t m = 0; m < options.endpoints.size(); ++m) {
-      controls.emplace_back(context, zmq::socket_type::dealer,
-                            "stateful control " + options.endpoints[m], options.limits, run_id_);
-      controls.back().Charge(&accounting, static_cast<int>(m));
-      if (zap)
-        controls.back().UseCurveClient(*options.security.links.own,
-                                       options.security.worker_keys[m]);
-    }
+    for (std::size_t m = 0; m < options.endpoints.size(); ++m)
+      controls.push_back(WorkerLink(context, options.security, options.endpoints, m,
+                                    "stateful control", options.limits, run_id_, accounting));
   }
 
   ~StatefulBackend() override {
     const auto hold = idle.Hold();
-    for (std::size_t m = 0; coordinator && m < controls.size(); ++m) {
-      wire::Envelope goodbye;
-      goodbye.mutable_end_session();
-      if (coordinator->live(static_cast<int>(m))) controls[m].Send(goodbye);
-    }
+    for (std::size_t m = 0; coordinator && m < controls.size(); ++m)
+      if (coordinator->live(static_cast<int>(m))) SayGoodbye(controls[m]);
   }
 
   void Start(int particle_count, const matching::MatcherOptions& matcher_options,

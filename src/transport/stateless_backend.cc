@@ -77,27 +77,16 @@ class StatelessBackend final : public DistributedBackend {
         pool(std::max(0, options.local_threads)) {
     const RequesterTimes times{options.request_timeout, options.retry_interval, options.heartbeat,
                                options.pipeline_depth};
-    for (const std::string& endpoint : options.endpoints) {
-      const int index = static_cast<int>(remotes.size());
-      remotes.push_back({index, endpoint, Requester(times),
-                         Link(context, zmq::socket_type::dealer, "stateless requester " + endpoint,
-                              options.limits, run_id_)});
-      remotes.back().link.Charge(&accounting, index);
-      if (options.security.links.curve())
-        remotes.back().link.UseCurveClient(
-            *options.security.links.own,
-            options.security.worker_keys[static_cast<std::size_t>(index)]);
-    }
+    for (std::size_t m = 0; m < options.endpoints.size(); ++m)
+      remotes.push_back({static_cast<int>(m), options.endpoints[m], Requester(times),
+                         WorkerLink(context, options.security, options.endpoints, m,
+                                    "stateless requester", options.limits, run_id_, accounting)});
   }
 
   ~StatelessBackend() override {
     const auto hold = idle.Hold();
-    // Tell the workers they may forget this run's patches (best effort, nobody waits).
-    for (Remote& remote : remotes) {
-      wire::Envelope goodbye;
-      goodbye.mutable_end_session();
-      if (remote.machine.live()) remote.link.Send(goodbye);
-    }
+    for (Remote& remote : remotes)
+      if (remote.machine.live()) SayGoodbye(remote.link);
   }
 
   void Start(int particle_count, const matching::MatcherOptions& matcher_options,
