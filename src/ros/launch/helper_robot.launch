@@ -10,13 +10,15 @@
   <arg name="threads" default="1"/>
   <!-- Map patches kept for main robots beyond those its maps hold. -->
   <arg name="cache_mb" default="32"/>
+  <!-- A main robot silent this long (a live one pings every second) loses its session here. -->
+  <arg name="session_idle_s" default="10"/>
 
   <arg name="secret_key" default=""/>
   <arg name="allow_keys" default=""/>
   <arg name="insecure" default="false"/>
 
   <node pkg="dgmap" type="dgmap" name="dgmap_worker" output="screen" unless="$(arg insecure)"
-        args="worker --endpoint $(arg endpoint) --threads $(arg threads) --cache-mb $(arg cache_mb) --secret-key $(arg secret_key) --allow-keys $(arg allow_keys)"/>
+        args="worker --endpoint $(arg endpoint) --threads $(arg threads) --cache-mb $(arg cache_mb) --session-idle-s $(arg session_idle_s) --secret-key $(arg secret_key) --allow-keys $(arg allow_keys)"/>
   <node pkg="dgmap" type="dgmap" name="dgmap_worker" output="screen" if="$(arg insecure)"
-        args="worker --endpoint $(arg endpoint) --threads $(arg threads) --cache-mb $(arg cache_mb) --insecure"/>
+        args="worker --endpoint $(arg endpoint) --threads $(arg threads) --cache-mb $(arg cache_mb) --session-idle-s $(arg session_idle_s) --insecure"/>
 </launch>

@@ -21,6 +21,8 @@
   <arg name="local_workers" default="1"/>
   <!-- stateful: "auto" (measured and balanced) or particles per helper, e.g. 10,10. -->
   <arg name="split" default="auto"/>
+  <!-- Each live helper this robot sent nothing for this long is pinged (docs/SECURITY.md). -->
+  <arg name="heartbeat_ms" default="1000"/>
   <arg name="particles" default="30"/>
   <arg name="seed" default="0"/>
   <arg name="scan_queue_size" default="100"/>
@@ -35,6 +37,7 @@
     <arg name="spawn_workers" value="$(arg spawn_workers)"/>
     <arg name="local_workers" value="$(arg local_workers)"/>
     <arg name="split" value="$(arg split)"/>
+    <arg name="heartbeat_ms" value="$(arg heartbeat_ms)"/>
     <arg name="particles" value="$(arg particles)"/>
     <arg name="seed" value="$(arg seed)"/>
     <arg name="scan_queue_size" value="$(arg scan_queue_size)"/>

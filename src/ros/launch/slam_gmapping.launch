@@ -17,6 +17,8 @@
   <arg name="insecure" default="false"/>
   <arg name="spawn_workers" default="0"/>
   <arg name="split" default="auto"/>
+  <!-- A live worker this robot sent nothing for this long is pinged (it keeps our session). -->
+  <arg name="heartbeat_ms" default="1000"/>
   <arg name="particles" default="30"/>
   <arg name="seed" default="0"/>
   <!-- Ours: scans waiting for the filter before the oldest is dropped (its odometry is kept). -->
@@ -86,6 +88,7 @@
     <param name="insecure" value="$(arg insecure)"/>
     <param name="spawn_workers" value="$(arg spawn_workers)"/>
     <param name="split" value="$(arg split)"/>
+    <param name="heartbeat_ms" value="$(arg heartbeat_ms)"/>
     <param name="scan_queue_size" value="$(arg scan_queue_size)"/>
     <param name="seed" value="$(arg seed)"/>
     <param name="trajectory_file" value="$(arg trajectory_file)"/>
