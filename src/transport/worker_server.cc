@@ -1,5 +1,7 @@
 #include "transport/worker_server.h"
 
+#include <deque>
+#include <functional>
 #include <map>
 #include <mutex>
 
@@ -109,21 +111,23 @@ struct WorkerServer::Impl {
         runs.Hold(run);
         auto leases =
             std::make_shared<std::pair<Lease, Lease>>(std::move(*queued), std::move(*bytes));
-        return pool.Post([this, leases, identity = frame.route, request = std::move(frame.envelope),
-                          received = Clock::now()] {
-          // Queued past its deadline: its main robot has given up on it (and asked again).
-          if (Clock::now() - received > options.package_deadline) {
-            spdlog::info(
-                "worker: a WorkPackage of run {:016x} waited {} ms: skipped", request.run_id(),
-                std::chrono::duration_cast<std::chrono::milliseconds>(Clock::now() - received)
-                    .count());
-            return;
-          }
-          auto reply = std::make_shared<wire::Envelope>(RunPackage(request));
-          inbox.Post([this, identity, reply] {
-            if (reply->body_case() != wire::Envelope::BODY_NOT_SET) router.Send(*reply, identity);
-          });
-        });
+        return PostFair(
+            frame.peer_key, [this, leases, identity = frame.route,
+                             request = std::move(frame.envelope), received = Clock::now()] {
+              // Queued past its deadline: its main robot has given up on it (and asked again).
+              if (Clock::now() - received > options.package_deadline) {
+                spdlog::info(
+                    "worker: a WorkPackage of run {:016x} waited {} ms: skipped", request.run_id(),
+                    std::chrono::duration_cast<std::chrono::milliseconds>(Clock::now() - received)
+                        .count());
+                return;
+              }
+              auto reply = std::make_shared<wire::Envelope>(RunPackage(request));
+              inbox.Post([this, identity, reply] {
+                if (reply->body_case() != wire::Envelope::BODY_NOT_SET)
+                  router.Send(*reply, identity);
+              });
+            });
       }
       case wire::Envelope::kPing:
         return ReplyPong(frame.route, run, frame.envelope.ping().nonce());
@@ -253,6 +257,29 @@ struct WorkerServer::Impl {
   }
 
   // --- Stateless -------------------------------------------------------------------------------
+
+  // WorkPackages wait per peer key and the threads take the peers' in turn: a peer that floods
+  // delays another's package by the packages in progress, not by all it has queued. (With a
+  // short --session-idle-s a hostile key's runs are replaced often, so it queues much.)
+  void PostFair(const std::string& key, std::function<void()> job) {
+    {
+      std::lock_guard lock(fair_mutex);
+      fair_waiting[key].push_back(std::move(job));
+    }
+    pool.Post([this] {
+      std::function<void()> next;
+      {
+        std::lock_guard lock(fair_mutex);
+        auto it = fair_waiting.upper_bound(fair_last);  // one job waits per Post: never empty
+        if (it == fair_waiting.end()) it = fair_waiting.begin();
+        next = std::move(it->second.front());
+        it->second.pop_front();
+        fair_last = it->first;
+        if (it->second.empty()) fair_waiting.erase(it);
+      }
+      next();
+    });
+  }
 
   // Matches a WorkPackage's particles (on a compute thread), or answers MissingPatches naming
   // the patches, and the slots whose base map, it does not have. No reply to a bad package.
@@ -443,6 +470,9 @@ struct WorkerServer::Impl {
   std::mutex last_maps_mutex;
   std::map<std::pair<std::uint64_t, std::uint32_t>, LastMap> last_maps;  // (run, slot)
   std::size_t last_map_bytes = 0;                                        // their tables
+  std::mutex fair_mutex;
+  std::map<std::string, std::deque<std::function<void()>>> fair_waiting;  // per peer key
+  std::string fair_last;                                                  // the key served last
   filter::ThreadPool pool;  // last: its threads end before what their tasks use
 };
 
