@@ -5,6 +5,7 @@
 // here: the topics of the Stateful broadcast, polling, and the process facts workers report.
 
 #include <chrono>
+#include <condition_variable>
 #include <cstdint>
 #include <functional>
 #include <mutex>
@@ -12,6 +13,7 @@
 #include <span>
 #include <string>
 #include <string_view>
+#include <thread>
 #include <vector>
 
 #include <spdlog/spdlog.h>
@@ -20,6 +22,7 @@
 #include "security/curve_keys.h"
 #include "security/zap_authenticator.h"
 #include "transport/accounting.h"
+#include "transport/distributed_backend.h"
 #include "transport/validate.h"
 
 namespace dgmap::transport {
@@ -146,19 +149,40 @@ class Inbox {
   std::vector<std::function<void()>> posted_;
 };
 
+// The main robot's loop runs only inside the back end's calls; between them (a robot standing
+// still processes no scans) this calls `turn` on a thread of its own every `interval` / 4, under
+// the lock that each of the back end's calls holds (Hold), so that the sockets are used by one
+// thread at a time (ZeroMQ allows that with a full barrier). interval 0: no thread.
+class IdleTurns {
+ public:
+  IdleTurns(std::chrono::milliseconds interval, std::function<void()> turn);
+  ~IdleTurns();
+  IdleTurns(const IdleTurns&) = delete;
+  IdleTurns& operator=(const IdleTurns&) = delete;
+  std::unique_lock<std::mutex> Hold() const { return std::unique_lock(mutex_); }
+
+ private:
+  mutable std::mutex mutex_;
+  std::mutex stop_mutex_;
+  std::condition_variable wake_;
+  bool stop_ = false;
+  std::thread thread_;
+};
+
+// A main robot's DEALER to worker `m` (endpoints[m]): a CURVE client of its key or plaintext,
+// charged to member m; not connected yet.
+Link WorkerLink(zmq::context_t& context, const MainSecurity& security,
+                const std::vector<std::string>& endpoints, std::size_t m, const std::string& role,
+                const DecodeLimits& limits, std::uint64_t run, Accounting& accounting);
+// Tells a worker it may forget this run (best effort, nobody waits).
+void SayGoodbye(Link& link);
+
 std::uint32_t EndpointPort(std::string_view endpoint);  // tcp://host:port → port
 
 // What workers report: user + system CPU time of this process, and its age.
 wire::WorkerLoad ProcessLoad(double busy_seconds);
 
-// The back ends and the worker copy and drop thousands of 8 KB patches per scan: keep freed memory
-// in the process instead of returning it to the kernel and faulting it back a moment later.
-void KeepFreedMemory();
-
 // A 64-bit identifier that differs between runs and processes (run ids, worker instances).
 std::uint64_t FreshIdentifier();
-
-// Sends spdlog's default logger to standard error (standard output is the worker's endpoint line).
-void LogToStandardError(spdlog::level::level_enum level = spdlog::level::info);
 
 }  // namespace dgmap::transport

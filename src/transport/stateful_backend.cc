@@ -59,26 +59,20 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
     pub.Bind("tcp://*:*");
     pull.Bind("tcp://*:*");
     pub.Charge(&accounting, Accounting::kLocal);
-    for (std::size_t m = 0; m < options.endpoints.size(); ++m) {
-      controls.emplace_back(context, zmq::socket_type::dealer,
-                            "stateful control " + options.endpoints[m], options.limits, run_id_);
-      controls.back().Charge(&accounting, static_cast<int>(m));
-      if (zap)
-        controls.back().UseCurveClient(*options.security.links.own,
-                                       options.security.worker_keys[m]);
-    }
+    for (std::size_t m = 0; m < options.endpoints.size(); ++m)
+      controls.push_back(WorkerLink(context, options.security, options.endpoints, m,
+                                    "stateful control", options.limits, run_id_, accounting));
   }
 
   ~StatefulBackend() override {
-    for (std::size_t m = 0; coordinator && m < controls.size(); ++m) {
-      wire::Envelope goodbye;
-      goodbye.mutable_end_session();
-      if (coordinator->live(static_cast<int>(m))) controls[m].Send(goodbye);
-    }
+    const auto hold = idle.Hold();
+    for (std::size_t m = 0; coordinator && m < controls.size(); ++m)
+      if (coordinator->live(static_cast<int>(m))) SayGoodbye(controls[m]);
   }
 
   void Start(int particle_count, const matching::MatcherOptions& matcher_options,
              const grid::GridOptions& grid) override {
+    const auto hold = idle.Hold();
     if (std::accumulate(options.split.begin(), options.split.end(), 0) > particle_count)
       throw std::invalid_argument("the split hands out more than " +
                                   std::to_string(particle_count) + " particles");
@@ -104,6 +98,7 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
 
   std::vector<matching::MatchResult> ProcessParticles(
       const filter::ScanStep& scan_step, std::span<const filter::ParticleWork> w) override {
+    const auto hold = idle.Hold();
     step_scan = std::make_shared<const StepScan>(
         StepScan{scan_step.sequence, *scan_step.scan, *scan_step.prepared});
     step_match = scan_step.match;
@@ -117,10 +112,12 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
   }
 
   void Resample(std::span<const int> parents) override {
+    const auto hold = idle.Hold();
     coordinator->BeginSync({parents.begin(), parents.end()}, false, Clock::now());
     while (!coordinator->SyncDone()) Turn();
   }
   const grid::OccupancyGrid& Map(int slot) override {
+    const auto hold = idle.Hold();
     Flush(static_cast<std::size_t>(slot));
     return container[static_cast<std::size_t>(slot)].map.grid();
   }
@@ -132,6 +129,7 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
   }
 
   nlohmann::json AccountingJson() const override {
+    const auto hold = idle.Hold();
     nlohmann::json json = accounting.ToJson();
     json["run_id"] = run_id_;
     json["split"] = coordinator ? coordinator->Split() : std::vector<int>{};
@@ -146,6 +144,15 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
 
  private:
   // --- the loop ----------------------------------------------------------------------------------
+
+  // Between calls, on the idle thread: the heartbeat. What comes back (Pongs) is dropped: joins
+  // and everything else wait for the next call.
+  void IdleTurn() {
+    if (!coordinator) return;
+    coordinator->Heartbeat(Clock::now());
+    Execute(coordinator->TakeOutput());
+    for (Link& control : controls) control.Drain([](const Frame&) {});
+  }
 
   void Turn() {
     Execute(coordinator->TakeOutput());
@@ -286,7 +293,8 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
 
   Inbox inbox;
   bool ran_task = false;
-  filter::ThreadPool pool;  // last: its threads end before what their tasks use
+  filter::ThreadPool pool;  // its threads end before what their tasks use
+  IdleTurns idle{options.heartbeat, [this] { IdleTurn(); }};  // ends first
 };
 
 }  // namespace
