@@ -2,10 +2,16 @@
 // run ids, sessions and garbage, while unauthenticated peers send garbage too. The worker must
 // answer every ping, keep its peak RSS (VmHWM) under its map budget + 256 MiB, and a real run made
 // with it meanwhile must give the classical bits. The figures are printed.
+//
+// Under a sanitizer (scripts/test-sanitize) the worker's resident memory also holds the
+// sanitizer's own bookkeeping, so there the bound is the same budget scaled by what that
+// bookkeeping adds per byte the worker holds (kSanitizer below), and the flood is shorter (the
+// budgets it exercises fill within seconds; the checks that count scale with its length).
 
 #include <gtest/gtest.h>
 
 #include <atomic>
+#include <cstdlib>
 #include <fstream>
 #include <random>
 #include <thread>
@@ -24,8 +30,37 @@ namespace {
 using namespace std::chrono_literals;
 using Clock = std::chrono::steady_clock;
 
-constexpr auto kFlood = 60s;
 constexpr int kMapsMb = 128;
+
+// What a sanitizer build changes in this test.
+struct SanitizerTerms {
+  const char* name;
+  std::chrono::seconds flood;
+  std::size_t real_run_scans;  // of Intel, with 12 particles
+  // Resident bytes per byte the worker holds, and a fixed part.
+  double scale;
+  std::size_t fixed_bytes;
+  // More ASAN_OPTIONS for the worker (appended to the inherited ones: later flags win).
+  const char* asan_options;
+};
+#if defined(__SANITIZE_ADDRESS__)
+// ASan: a block's redzone and the size class it is rounded up to (an 8 KiB patch takes a 10 KiB
+// chunk, +25 %; a 1 MiB message a mapping of its pages plus one), shadow memory of 1/8 of what is
+// touched (+12.5 %): x 1.5. Freed blocks wait in a quarantine before reuse (256 MiB by default,
+// which the flood fills: 708 MiB VmHWM): the worker gets 16 MiB, the fixed part. A failed budget
+// still fails this bound: one maximal bundle unbudgeted is 2^16 patches (512 MiB, 720 MiB here).
+constexpr SanitizerTerms kSanitizer{"ASan", 20s, 100, 1.5, std::size_t{16} << 20,
+                                    ":quarantine_size_mb=16:thread_local_quarantine_size_kb=256"};
+#elif defined(__SANITIZE_THREAD__)
+// TSan: SANITIZER_TSAN_TERMS
+constexpr SanitizerTerms kSanitizer{"TSan", 20s, 100, 2.0, 0, ""};
+#else
+constexpr SanitizerTerms kSanitizer{nullptr, 60s, 300, 1.0, 0, ""};
+#endif
+constexpr auto kFlood = kSanitizer.flood;
+constexpr std::size_t kPeakBound =
+    static_cast<std::size_t>(kSanitizer.scale * static_cast<double>((kMapsMb + 256) << 20)) +
+    kSanitizer.fixed_bytes;
 
 std::size_t PeakResidentBytes(pid_t pid) {  // VmHWM of /proc/PID/status
   std::ifstream status("/proc/" + std::to_string(pid) + "/status");
@@ -145,7 +180,14 @@ TEST(Flood, AWorkerUnderAMinuteOfHostileTrafficAnswersPingsWithinItsBudgetAndSer
                                     std::to_string(kMapsMb)};
   for (const std::string& argument : keys.WorkerArguments(0)) extra.push_back(argument);
   std::vector<WorkerProcess> workers;
-  workers.push_back(test::SpawnWorker(extra));
+  SpawnOptions spawn;
+  spawn.extra = extra;
+  if (*kSanitizer.asan_options != '\0') {
+    const char* inherited = std::getenv("ASAN_OPTIONS");
+    spawn.prefix = {"env", std::string("ASAN_OPTIONS=") + (inherited ? inherited : "") +
+                               kSanitizer.asan_options};
+  }
+  workers.push_back(WorkerProcess::Spawn(test::DgmapProgram(), spawn));
   const std::string endpoint = workers[0].endpoint();
   const security::PublicKey worker_key = keys.worker_key(0).public_key();
   const std::size_t baseline = PeakResidentBytes(workers[0].pid());
@@ -189,11 +231,12 @@ TEST(Flood, AWorkerUnderAMinuteOfHostileTrafficAnswersPingsWithinItsBudgetAndSer
     }
   });
 
-  // The real run, meanwhile: the first 300 Intel scans with 12 particles, Stateless over CURVE.
+  // The real run, meanwhile: the first 300 Intel scans (100 under a sanitizer) with 12 particles,
+  // Stateless over CURVE.
   const auto start = Clock::now();
   std::this_thread::sleep_for(5s);  // into the flood
   io::Log log = io::ReadLog(dgmap::testing::DatasetsDir() / "intel" / "intel.orig.bag");
-  log.frames.resize(std::min<std::size_t>(log.frames.size(), 300));
+  log.frames.resize(std::min<std::size_t>(log.frames.size(), kSanitizer.real_run_scans));
   filter::SlamOptions slam;
   slam.filter.particles = 12;
   filter::InProcessBackend reference;
@@ -213,6 +256,7 @@ TEST(Flood, AWorkerUnderAMinuteOfHostileTrafficAnswersPingsWithinItsBudgetAndSer
   std::this_thread::sleep_until(start + kFlood);
   const std::size_t peak = PeakResidentBytes(workers[0].pid());
   stop = true;
+  const double flood_seconds = std::chrono::duration<double>(Clock::now() - start).count();
   pinger.join();
   for (std::thread& thread : threads) thread.join();
 
@@ -220,23 +264,25 @@ TEST(Flood, AWorkerUnderAMinuteOfHostileTrafficAnswersPingsWithinItsBudgetAndSer
   std::printf(
       "flood: %.0f s; hostile (allowed key) sent %ld messages (%.0f MB), %ld sends held back; "
       "unknown key %ld, plaintext %ld attempts (their handshakes fail)\n"
-      "flood: worker VmHWM %.1f MiB (at start %.1f MiB; budget %d + 256 MiB); pings %d, "
-      "answered %d, slowest %.0f ms\n"
-      "flood: the real run (300 scans, N = 12) took %.1f s: the worker matched %.0f particles, "
+      "flood: worker VmHWM %.1f MiB (at start %.1f MiB; bound %.1f MiB: budget %d + 256 MiB%s); "
+      "pings %d, answered %d, slowest %.0f ms\n"
+      "flood: the real run (%zu scans, N = 12) took %.1f s: the worker matched %.0f particles, "
       "worker_busy %.0f, worker_failures %.0f\n",
-      std::chrono::duration<double>(kFlood).count(), by_hostile.messages.load(),
-      by_hostile.bytes.load() / 1e6, by_hostile.refused.load(),
-      by_stranger.messages.load() + by_stranger.refused.load(),
-      by_plaintext.messages.load() + by_plaintext.refused.load(), peak / 1048576.0, baseline / 1048576.0, kMapsMb, pings, pongs,
+      flood_seconds, by_hostile.messages.load(), by_hostile.bytes.load() / 1e6,
+      by_hostile.refused.load(), by_stranger.messages.load() + by_stranger.refused.load(),
+      by_plaintext.messages.load() + by_plaintext.refused.load(), peak / 1048576.0,
+      baseline / 1048576.0, kPeakBound / 1048576.0, kMapsMb,
+      kSanitizer.name ? (std::string(", scaled for ") + kSanitizer.name).c_str() : "", pings, pongs,
       std::chrono::duration<double, std::milli>(slowest).count(),
-      std::chrono::duration<double>(real_run).count(), matched,
+      log.frames.size(), std::chrono::duration<double>(real_run).count(), matched,
       accounting.value("worker_busy", 0.0), accounting.value("worker_failures", 0.0));
   EXPECT_TRUE(workers[0].Alive());
-  EXPECT_GT(pings, 100);
+  // A ping every 500 ms: more than 100 a minute answered, and 1,000 hostile messages a minute.
+  EXPECT_GT(pings, static_cast<int>(flood_seconds * 100 / 60));
   EXPECT_EQ(pongs, pings);
-  EXPECT_LT(peak, (std::size_t{kMapsMb} + 256) << 20);
+  EXPECT_LT(peak, kPeakBound);
   EXPECT_GT(matched, 0.0) << "the worker served the real run during the flood";
-  EXPECT_GT(by_hostile.messages.load(), 1000);
+  EXPECT_GT(by_hostile.messages.load(), static_cast<long>(flood_seconds * 1000 / 60));
 }
 
 }  // namespace
