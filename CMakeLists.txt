@@ -13,16 +13,19 @@ option(DGMAP_WITH_ROS "Build the ROS 1 bag reader and node when Debian's ROS pac
 
 # Sanitizer builds (scripts/test-sanitize, `make test-sanitize`): every target of the tree, our
 # libraries and tests and the `dgmap` the tests spawn, is instrumented. GCC or Clang.
+# -O1 (after the build type's -O3, so it wins): the sanitizers' advice, with whole stacks in the
+# reports (no inlining across them) and a build several times faster than -O3; the SIMD kernel is
+# compiled for the baseline instruction set only (src/matching/CMakeLists.txt).
 set(DGMAP_SANITIZE "" CACHE STRING "Instrument the build: address (ASan + UBSan) or thread (TSan)")
 set_property(CACHE DGMAP_SANITIZE PROPERTY STRINGS "" address thread)
 if(DGMAP_SANITIZE STREQUAL "address")
   add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=all
-                      -fno-omit-frame-pointer -g1)
+                      -fno-omit-frame-pointer -g1 -O1)
   add_link_options(-fsanitize=address,undefined)
 elseif(DGMAP_SANITIZE STREQUAL "thread")
   # GCC warns that TSan does not model std::atomic_thread_fence (grid/occupancy_grid.cc's
   # copy-on-write uses one); a warning here, not an error: a race TSan reports there is checked.
-  add_compile_options(-fsanitize=thread -fno-omit-frame-pointer -g1 -Wno-error=tsan)
+  add_compile_options(-fsanitize=thread -fno-omit-frame-pointer -g1 -O1 -Wno-error=tsan)
   add_link_options(-fsanitize=thread)
 elseif(NOT DGMAP_SANITIZE STREQUAL "")
   message(FATAL_ERROR "DGMAP_SANITIZE must be address or thread, not '${DGMAP_SANITIZE}'")

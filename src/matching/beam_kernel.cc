@@ -330,7 +330,8 @@ std::vector<Choice> Runnable() {
   std::vector<Choice> runnable;
 #if HWY_ARCH_X86
   __builtin_cpu_init();
-  const bool avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") &&
+  // (Unused when only the baseline is compiled: HWY_COMPILE_ONLY_STATIC in sanitizer trees.)
+  [[maybe_unused]] const bool avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") &&
                     __builtin_cpu_supports("bmi") && __builtin_cpu_supports("bmi2") && HasF16c() &&
                     __builtin_cpu_supports("aes") && __builtin_cpu_supports("pclmul");
 #if HWY_TARGETS & HWY_AVX3
