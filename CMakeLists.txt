@@ -14,7 +14,7 @@ option(DGMAP_WITH_ROS "Build the ROS 1 bag reader and node when Debian's ROS pac
 # Sanitizer builds (scripts/test-sanitize, `make test-sanitize`): every target of the tree, our
 # libraries and tests and the `dgmap` the tests spawn, is instrumented. GCC or Clang.
 # -O1 (after the build type's -O3, so it wins): the sanitizers' advice, with whole stacks in the
-# reports (no inlining across them) and a build several times faster than -O3; the SIMD kernel is
+# reports (little inlining across them) and a much cheaper compile than -O3; the SIMD kernel is
 # compiled for the baseline instruction set only (src/matching/CMakeLists.txt).
 set(DGMAP_SANITIZE "" CACHE STRING "Instrument the build: address (ASan + UBSan) or thread (TSan)")
 set_property(CACHE DGMAP_SANITIZE PROPERTY STRINGS "" address thread)

@@ -331,9 +331,10 @@ std::vector<Choice> Runnable() {
 #if HWY_ARCH_X86
   __builtin_cpu_init();
   // (Unused when only the baseline is compiled: HWY_COMPILE_ONLY_STATIC in sanitizer trees.)
-  [[maybe_unused]] const bool avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") &&
-                    __builtin_cpu_supports("bmi") && __builtin_cpu_supports("bmi2") && HasF16c() &&
-                    __builtin_cpu_supports("aes") && __builtin_cpu_supports("pclmul");
+  [[maybe_unused]] const bool avx2 =
+      __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") &&
+      __builtin_cpu_supports("bmi") && __builtin_cpu_supports("bmi2") && HasF16c() &&
+      __builtin_cpu_supports("aes") && __builtin_cpu_supports("pclmul");
 #if HWY_TARGETS & HWY_AVX3
   if (avx2 && __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl") &&
       __builtin_cpu_supports("avx512dq") && __builtin_cpu_supports("avx512bw"))

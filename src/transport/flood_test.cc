@@ -52,8 +52,9 @@ struct SanitizerTerms {
 constexpr SanitizerTerms kSanitizer{"ASan", 20s, 100, 1.5, std::size_t{16} << 20,
                                     ":quarantine_size_mb=16:thread_local_quarantine_size_kb=256"};
 #elif defined(__SANITIZE_THREAD__)
-// TSan: SANITIZER_TSAN_TERMS
-constexpr SanitizerTerms kSanitizer{"TSan", 20s, 100, 2.0, 0, ""};
+// TSan: its shadow and meta memory cost 5-10x what the program touches (Clang's TSan docs), the
+// lower end here; not yet measured on this test. An unbudgeted maximal bundle still exceeds it.
+constexpr SanitizerTerms kSanitizer{"TSan", 20s, 100, 5.0, 0, ""};
 #else
 constexpr SanitizerTerms kSanitizer{nullptr, 60s, 300, 1.0, 0, ""};
 #endif
