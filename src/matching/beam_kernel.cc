@@ -330,9 +330,11 @@ std::vector<Choice> Runnable() {
   std::vector<Choice> runnable;
 #if HWY_ARCH_X86
   __builtin_cpu_init();
-  const bool avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") &&
-                    __builtin_cpu_supports("bmi") && __builtin_cpu_supports("bmi2") && HasF16c() &&
-                    __builtin_cpu_supports("aes") && __builtin_cpu_supports("pclmul");
+  // (Unused when only the baseline is compiled: HWY_COMPILE_ONLY_STATIC in sanitizer trees.)
+  [[maybe_unused]] const bool avx2 =
+      __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") &&
+      __builtin_cpu_supports("bmi") && __builtin_cpu_supports("bmi2") && HasF16c() &&
+      __builtin_cpu_supports("aes") && __builtin_cpu_supports("pclmul");
 #if HWY_TARGETS & HWY_AVX3
   if (avx2 && __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl") &&
       __builtin_cpu_supports("avx512dq") && __builtin_cpu_supports("avx512bw"))
