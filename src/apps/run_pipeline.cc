@@ -205,8 +205,12 @@ RunSummary RunSlam(const RunRequest& request) {
   malloc_trim(0);
 
   // Outputs: the trajectory first (cheapest and most valuable), then the map, the log, the stats.
+  // BestTrajectory matches the frames between updates against the final map (matched_final_map):
+  // SLAM work done after the filter, reported apart as trajectory_seconds (part of write_seconds).
   std::vector<io::StampedPose> trajectory;
+  const auto trajectory_start = Clock::now();
   for (const filter::StampedFramePose& pose : session.BestTrajectory()) trajectory.push_back({pose.stamp, pose.pose});
+  const double trajectory_seconds = Seconds(Clock::now() - trajectory_start);
   eval::WriteTum(request.out / "trajectory.tum", trajectory);
   io::MapWriteOptions map_options;
   map_options.occ_thresh = request.parameters.node.occ_thresh;
@@ -249,6 +253,7 @@ RunSummary RunSlam(const RunRequest& request) {
   stats["time"] = {{"read_seconds", Seconds(read_done - start)},
                    {"slam_seconds", slam_seconds},
                    {"write_seconds", Seconds(write_done - slam_done)},
+                   {"trajectory_seconds", trajectory_seconds},
                    {"total_seconds", Seconds(write_done - start)},
                    {"ms_per_processed_scan", step_ms.empty() ? 0.0 : 1000.0 * slam_seconds / static_cast<double>(step_ms.size())}};
   stats["processed_scan_ms"] = step_ms;
