@@ -48,6 +48,7 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
         pull(context, zmq::socket_type::pull, "stateful recipient", options.limits, run_id_),
         peers(options.endpoints.size(), PatchLedger::kNobody),
         pool(std::max(0, options.local_threads)) {
+    const auto hold = idle.Hold();  // its thread may turn as soon as it exists (TSan found it)
     if (!options.split.empty() && options.split.size() != options.endpoints.size())
       throw std::invalid_argument("split has " + std::to_string(options.split.size()) +
                                   " counts for " + std::to_string(options.endpoints.size()) +

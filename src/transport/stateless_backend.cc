@@ -75,6 +75,7 @@ class StatelessBackend final : public DistributedBackend {
         accounting("stateless", options.endpoints),
         local_busy(static_cast<std::size_t>(std::max(0, options.local_threads)), false),
         pool(std::max(0, options.local_threads)) {
+    const auto hold = idle.Hold();  // its thread may turn as soon as it exists (TSan found it)
     const RequesterTimes times{options.request_timeout, options.retry_interval, options.heartbeat,
                                options.pipeline_depth};
     for (std::size_t m = 0; m < options.endpoints.size(); ++m)

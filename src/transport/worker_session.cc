@@ -190,9 +190,12 @@ void WorkerSession::ApplyIndex(const wire::IndexMessage& index, SessionOutput& o
 }
 
 std::size_t WorkerSession::table_bytes() const {
+  // While a step's tasks run, their threads grow the maps: the figure of before the step.
+  if (processing()) return table_bytes_;
   std::size_t bytes = 0;
   for (const auto* maps : {&maps_, &partial_})
     for (const auto& [slot, map] : *maps) bytes += map.table_bytes();
+  table_bytes_ = bytes;
   return bytes;
 }
 

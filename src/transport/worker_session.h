@@ -69,7 +69,9 @@ class WorkerSession {
   std::uint32_t epoch() const { return epoch_; }
   std::uint64_t next_step() const { return step_; }
   std::size_t held() const { return maps_.size(); }
-  std::size_t table_bytes() const;  // of the maps held and being transferred
+  // Of the maps held and being transferred; while processing(), the figure from before the step
+  // (the compute threads grow the maps: the I/O thread must not read them then).
+  std::size_t table_bytes() const;
   std::size_t waiting() const { return early_.size(); }
 
  private:
@@ -127,6 +129,7 @@ class WorkerSession {
   double unsent_busy_ = 0.0;
   Time first_unsent_{};
   std::optional<std::uint64_t> finished_step_;
+  mutable std::size_t table_bytes_ = 0;  // table_bytes() when last not processing
 };
 
 // The runs a worker keeps anything for (docs/SECURITY.md, "Liveness" and "Budgets"): which key
