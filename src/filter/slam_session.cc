@@ -89,7 +89,7 @@ StepOutcome SlamSession::ProcessFrame(const geometry::SensorFrame& frame,
   if (outcome.processed) {
     processed_scans_.push_back(frame.scan);
     processed_frames_.push_back(odometry_.size() - 1);
-    if (matched) MatchReadyIntervals();
+    if (matched && !MatchesAgainstFinalMap()) MatchReadyIntervals();  // else all after the run
   } else if (matched && !MatchesAgainstFinalMap() && pending_.size() < kMaxPendingScans) {
     pending_.push_back({odometry_.size() - 1, frame.scan});
   }
