@@ -3,6 +3,7 @@
 #include <zstd.h>
 
 #include <algorithm>
+#include <array>
 #include <bit>
 #include <cmath>
 #include <cstring>
@@ -100,16 +101,8 @@ PatchContent FromProto(const wire::PatchContent& proto) {
           DecodeCells(proto.cells())};
 }
 
-}  // namespace
-
-std::size_t PatchKeyHash::operator()(const PatchKey& key) const {
-  std::uint64_t h = key.sequence * 0x9e3779b97f4a7c15ULL;
-  h ^= (static_cast<std::uint64_t>(key.slot) << 1) + 0x632be59bd9b4e019ULL + (h << 6) + (h >> 2);
-  h ^= (static_cast<std::uint64_t>(static_cast<std::uint32_t>(key.px)) << 32 |
-        static_cast<std::uint32_t>(key.py)) +
-       0x85ebca6b + (h << 6) + (h >> 2);
-  return static_cast<std::size_t>(h ^ (h >> 29));
-}
+// A pose as steps of its coordinates' bits from another pose (WorkReply.pose_step).
+using PoseStep = std::array<std::int64_t, 3>;
 
 PoseStep StepBetween(const geometry::Pose2& from, const geometry::Pose2& to) {
   auto step = [](double a, double b) {
@@ -124,6 +117,21 @@ geometry::Pose2 ApplyStep(const geometry::Pose2& from, const PoseStep& step) {
     return std::bit_cast<double>(std::bit_cast<std::uint64_t>(a) + std::bit_cast<std::uint64_t>(s));
   };
   return {apply(from.x, step[0]), apply(from.y, step[1]), apply(from.theta, step[2])};
+}
+
+geometry::Pose2 PoseAt(const Column& poses, int i) {
+  return {poses[3 * i], poses[3 * i + 1], poses[3 * i + 2]};
+}
+
+}  // namespace
+
+std::size_t PatchKeyHash::operator()(const PatchKey& key) const {
+  std::uint64_t h = key.sequence * 0x9e3779b97f4a7c15ULL;
+  h ^= (static_cast<std::uint64_t>(key.slot) << 1) + 0x632be59bd9b4e019ULL + (h << 6) + (h >> 2);
+  h ^= (static_cast<std::uint64_t>(static_cast<std::uint32_t>(key.px)) << 32 |
+        static_cast<std::uint32_t>(key.py)) +
+       0x85ebca6b + (h << 6) + (h >> 2);
+  return static_cast<std::size_t>(h ^ (h >> 29));
 }
 
 void SetOptions(wire::MatcherOptions& m, wire::GridOptions& g, const matching::MatcherOptions& o,
@@ -284,10 +292,6 @@ void AddWork(std::span<const filter::ParticleWork> work, Column* poses, Column* 
   // Noise is all zeros unless the improved proposal is on; zeros are not sent.
   if (any_noise)
     for (const filter::ParticleWork& w : work) noise->Add(w.noise.begin(), w.noise.end());
-}
-
-geometry::Pose2 PoseAt(const Column& poses, int i) {
-  return {poses[3 * i], poses[3 * i + 1], poses[3 * i + 2]};
 }
 
 std::vector<filter::ParticleWork> WorkOf(const Column& poses, const Column& noise) {

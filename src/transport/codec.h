@@ -4,7 +4,6 @@
 // checks a received message once, so the conversions here from the wire assume it valid, except
 // DecompressBundle, which checks what it inflates.
 
-#include <array>
 #include <chrono>
 #include <cstddef>
 #include <cstdint>
@@ -90,11 +89,6 @@ struct MapBounds {  // of a patch table, in patches
   friend bool operator==(const MapBounds&, const MapBounds&) = default;
 };
 
-// A pose as steps of its coordinates' bits from another pose (WorkReply.pose_step).
-using PoseStep = std::array<std::int64_t, 3>;
-PoseStep StepBetween(const geometry::Pose2& from, const geometry::Pose2& to);
-geometry::Pose2 ApplyStep(const geometry::Pose2& from, const PoseStep& step);
-
 // The options a WorkPackage or a StartPackage carries.
 void SetOptions(wire::MatcherOptions& to_matcher, wire::GridOptions& to_grid,
                 const matching::MatcherOptions& matcher, const grid::GridOptions& grid);
@@ -116,7 +110,6 @@ using Column = google::protobuf::RepeatedField<double>;
 // Poses (x, y, theta per particle) and proposal noise (3 per particle, or none when all zero).
 void AddWork(std::span<const filter::ParticleWork> work, Column* poses, Column* noise);
 std::vector<filter::ParticleWork> WorkOf(const Column& poses, const Column& noise);
-geometry::Pose2 PoseAt(const Column& poses, int i);
 
 // One particle's result in a WorkReply: its pose as such, or as a step from `from` when given.
 void AddResult(wire::WorkReply& reply, std::uint32_t slot, const matching::MatchResult& result,
