@@ -101,10 +101,8 @@ void WorkerSession::OnParticles(const wire::Particles& particles, Time now, Sess
   if (!missing.empty()) {
     for (auto& [slot, map] : built) partial_.insert_or_assign(slot, std::move(map));
     wire::Envelope answer;
-    wire::MissingPatches& request = *answer.mutable_missing_patches();
+    wire::MissingPatches& request = Signed(answer.mutable_missing_patches());
     request.set_request(particles.transfer());
-    request.set_member(member_);
-    request.set_epoch(epoch_);
     *request.mutable_patches() = ToProto(missing);
     out.push.push_back(std::move(answer));
     return;
@@ -164,10 +162,8 @@ void WorkerSession::ApplyIndex(const wire::IndexMessage& index, SessionOutput& o
   std::unordered_map<std::uint32_t, KeyedMap> held;
   std::size_t copied = 0;  // copies share their patches, not their tables: bound those
   wire::Envelope answer;
-  wire::ResampleMessage& resample = *answer.mutable_resample_message();
+  wire::ResampleMessage& resample = Signed(answer.mutable_resample_message());
   resample.set_next_step(index.next_step());
-  resample.set_member(member_);
-  resample.set_epoch(epoch_);
   for (std::uint32_t slot = 0; slot < particle_count_; ++slot) {
     if (index.owners(static_cast<int>(slot)) != static_cast<std::int32_t>(member_)) continue;
     const std::uint32_t parent =
@@ -201,10 +197,7 @@ std::size_t WorkerSession::table_bytes() const {
 
 wire::Envelope WorkerSession::Ack() const {
   wire::Envelope envelope;
-  wire::ParticlesAck& ack = *envelope.mutable_particles_ack();
-  ack.set_transfer(*last_ack_);
-  ack.set_member(member_);
-  ack.set_epoch(epoch_);
+  Signed(envelope.mutable_particles_ack()).set_transfer(*last_ack_);
   return envelope;
 }
 
@@ -260,11 +253,9 @@ SessionOutput WorkerSession::Tick(Time now) {
 wire::Envelope WorkerSession::Reply(const wire::WorkReply& results, std::uint64_t step, double busy,
                                     bool last) const {
   wire::Envelope envelope;
-  wire::WorkReply& reply = *envelope.mutable_work_reply();
-  reply = results;
+  *envelope.mutable_work_reply() = results;
+  wire::WorkReply& reply = Signed(envelope.mutable_work_reply());
   reply.set_step(step);
-  reply.set_member(member_);
-  reply.set_epoch(epoch_);
   // The last batch of a step also carries the process clocks (for the CPU load figures).
   if (last) {
     *reply.mutable_load() = load_(busy);
@@ -293,10 +284,7 @@ void WorkerSession::RequestRecovery(Time now, SessionOutput& out) {
   if (now - last_recover_ < kRecoverGap) return;
   last_recover_ = now;
   wire::Envelope envelope;
-  wire::Recover& recover = *envelope.mutable_recover();
-  recover.set_member(member_);
-  recover.set_epoch(epoch_);
-  recover.set_step(step_);
+  Signed(envelope.mutable_recover()).set_step(step_);
   out.push.push_back(std::move(envelope));
 }
 

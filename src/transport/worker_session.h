@@ -98,6 +98,13 @@ class WorkerSession {
   wire::Envelope Reply(const wire::WorkReply& results, std::uint64_t step, double busy,
                        bool last) const;
   wire::Envelope Ack() const;
+  // The body of a message to the main robot, named by its sender (as SenderOf reads it).
+  template <typename Body>
+  Body& Signed(Body* body) const {
+    body->set_member(member_);
+    body->set_epoch(epoch_);
+    return *body;
+  }
 
   std::uint64_t run_;
   std::uint32_t member_, epoch_, particle_count_;
