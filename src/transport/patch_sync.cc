@@ -263,8 +263,17 @@ Retry NextRetry(int& rounds) {
   return rounds < 3 ? Retry::kNamed : rounds == 3 ? Retry::kEverything : Retry::kGiveUp;
 }
 
+Resend Resend::For(const wire::PatchTable& missing, Retry retry) {
+  Resend resend{{}, retry == Retry::kEverything};
+  for (const PatchKey& key : FromProto(missing)) resend.again.insert(key);
+  return resend;
+}
+
 BundleBuilder::BundleBuilder(PatchLedger& ledger, int peer, Resend resend)
-    : ledger_(&ledger), peer_(peer), resend_(std::move(resend)) {}
+    : ledger_(&ledger), peer_(peer), resend_(std::move(resend)) {
+  if (peer_ != PatchLedger::kNobody)
+    for (const PatchKey& key : resend_.again) ledger_->Lost(peer_, key);
+}
 
 void BundleBuilder::Add(std::vector<PatchKey> table, const std::function<const KeyedMap&()>& map,
                         bool held) {

@@ -162,17 +162,18 @@ class PatchLedger {
   int next_peer_ = 0;
 };
 
-// What a transfer answered with MissingPatches carries the next time.
-struct Resend {
-  KeySet again;             // the patches the peer named
-  bool everything = false;  // every patch of every map: nothing is left to the peer's cache
-};
-
 // The missing-patches rule: the named patches go again twice at most, then every patch goes
 // along (so the peer needs nothing it may have evicted: a transfer larger than its cache still
 // completes), and a peer that still misses something has failed. `rounds` counts the answers.
 enum class Retry { kNamed, kEverything, kGiveUp };
 Retry NextRetry(int& rounds);
+
+// What a transfer answered with MissingPatches carries the next time.
+struct Resend {
+  KeySet again;             // the patches the peer named (a BundleBuilder marks them lost)
+  bool everything = false;  // every patch of every map: nothing is left to the peer's cache
+  static Resend For(const wire::PatchTable& missing, Retry retry);
+};
 
 class BundleBuilder {
  public:

@@ -450,9 +450,7 @@ void Coordinator::OnHandshake(int m, const wire::Envelope& envelope, Time now) {
     if (retry == Retry::kGiveUp) {
       DeclareDead(m, "missing patches after it got every one");
     } else {
-      Resend resend{{}, retry == Retry::kEverything};
-      for (const PatchKey& key : FromProto(envelope.missing_patches().patches()))
-        resend.again.insert(key);
+      const Resend resend = Resend::For(envelope.missing_patches().patches(), retry);
       if (resend.everything) accounting_->Count(Counter::kFullParticleTransfers);
       Transfer(m, resend, now);
     }

@@ -261,9 +261,7 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
 
   std::string Bundle(int member, const std::vector<std::uint32_t>& slots, const Resend& resend,
                      std::size_t& contents) override {
-    const int peer = peers[static_cast<std::size_t>(member)];
-    for (const PatchKey& key : resend.again) ledger.Lost(peer, key);
-    BundleBuilder builder(ledger, peer, resend);
+    BundleBuilder builder(ledger, peers[static_cast<std::size_t>(member)], resend);
     for (std::uint32_t slot : slots) {
       Flush(slot);
       const KeyedMap& map = container[slot].map;

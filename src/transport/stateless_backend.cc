@@ -334,11 +334,7 @@ class StatelessBackend final : public DistributedBackend {
                  Retry retry) {
     accounting.Count(Counter::kMissingPatchRounds);
     if (missing.need_table_size() > 0) accounting.Count(Counter::kBaseMapsRefused);
-    Resend resend{{}, retry == Retry::kEverything};
-    for (const PatchKey& key : FromProto(missing.patches())) {
-      ledger.Lost(remote.peer, key);
-      resend.again.insert(key);
-    }
+    const Resend resend = Resend::For(missing.patches(), retry);
     for (int slot : request.slots)
       maps[static_cast<std::size_t>(slot)].holder = PatchLedger::kNobody;
     const std::uint64_t id = SendPackage(remote, request.slots, resend);
