@@ -381,31 +381,25 @@ struct WorkerServer::Impl {
 
   std::optional<LastMap> TakeLastMap(std::uint64_t run, std::uint32_t slot) {
     std::lock_guard lock(last_maps_mutex);
-    auto it = last_maps.find({run, slot});
-    if (it == last_maps.end()) return std::nullopt;
-    LastMap last = std::move(it->second);
-    last_map_bytes -= last.map.table_bytes();
-    last_maps.erase(it);
-    return last;
+    auto node = last_maps.extract({run, slot});
+    if (node.empty()) return std::nullopt;
+    return std::move(node.mapped());
   }
 
   void PutLastMap(std::uint64_t run, std::uint32_t slot, LastMap map) {
     std::lock_guard lock(last_maps_mutex);
-    last_map_bytes += map.map.table_bytes();
-    auto [it, added] = last_maps.try_emplace({run, slot}, std::move(map));
-    if (!added) {
-      last_map_bytes -= it->second.map.table_bytes();
-      it->second = std::move(map);
-    }
+    last_maps.insert_or_assign({run, slot}, std::move(map));
   }
 
   // --- the map budget --------------------------------------------------------------------------
 
   std::size_t MapBytes() {
+    std::size_t bytes = static_cast<std::size_t>(std::max<std::int64_t>(grid::LivePatches(), 0)) *
+                            sizeof(grid::Patch) +
+                        session_table_bytes;
     std::lock_guard lock(last_maps_mutex);
-    return static_cast<std::size_t>(std::max<std::int64_t>(grid::LivePatches(), 0)) *
-               sizeof(grid::Patch) +
-           last_map_bytes + session_table_bytes;
+    for (const auto& [key, last] : last_maps) bytes += last.map.table_bytes();
+    return bytes;
   }
 
   // Within the map budget with `extra` bytes more, after dropping Stateless last maps (a cache)
@@ -427,10 +421,7 @@ struct WorkerServer::Impl {
   }
 
   void DropLastMapsLocked(std::uint64_t run) {
-    std::erase_if(last_maps, [&](const auto& entry) {
-      if (entry.first.first == run) last_map_bytes -= entry.second.map.table_bytes();
-      return entry.first.first == run;
-    });
+    std::erase_if(last_maps, [&](const auto& entry) { return entry.first.first == run; });
   }
 
   // --- forgetting ------------------------------------------------------------------------------
@@ -469,7 +460,6 @@ struct WorkerServer::Impl {
 
   std::mutex last_maps_mutex;
   std::map<std::pair<std::uint64_t, std::uint32_t>, LastMap> last_maps;  // (run, slot)
-  std::size_t last_map_bytes = 0;                                        // their tables
   std::mutex fair_mutex;
   std::map<std::string, std::deque<std::function<void()>>> fair_waiting;  // per peer key
   std::string fair_last;                                                  // the key served last
