@@ -102,33 +102,8 @@ struct WorkerServer::Impl {
     if (!runs.Admit(run, frame.peer_key, claims, KindName(frame.envelope), Clock::now()))
       return ReplyBusy(frame, "runs");
     switch (kind) {
-      case wire::Envelope::kWorkPackage: {
-        std::optional<Lease> queued = queue_quota.Lend(frame.peer_key);
-        std::optional<Lease> bytes =
-            queued ? queue_bytes_quota.Lend(frame.peer_key, frame.bytes) : std::nullopt;
-        if (!bytes) return ReplyBusy(frame, "queued work");
-        if (!FitMaps()) return ReplyBusy(frame, "map");
-        runs.Hold(run);
-        auto leases =
-            std::make_shared<std::pair<Lease, Lease>>(std::move(*queued), std::move(*bytes));
-        return PostFair(
-            frame.peer_key, [this, leases, identity = frame.route,
-                             request = std::move(frame.envelope), received = Clock::now()] {
-              // Queued past its deadline: its main robot has given up on it (and asked again).
-              if (Clock::now() - received > options.package_deadline) {
-                spdlog::info(
-                    "worker: a WorkPackage of run {:016x} waited {} ms: skipped", request.run_id(),
-                    std::chrono::duration_cast<std::chrono::milliseconds>(Clock::now() - received)
-                        .count());
-                return;
-              }
-              auto reply = std::make_shared<wire::Envelope>(RunPackage(request));
-              inbox.Post([this, identity, reply] {
-                if (reply->body_case() != wire::Envelope::BODY_NOT_SET)
-                  router.Send(*reply, identity);
-              });
-            });
-      }
+      case wire::Envelope::kWorkPackage:
+        return QueuePackage(frame);
       case wire::Envelope::kPing:
         return ReplyPong(frame.route, run, frame.envelope.ping().nonce());
       case wire::Envelope::kStartPackage:
@@ -151,6 +126,32 @@ struct WorkerServer::Impl {
     } catch (const OverBudget&) {
       ReplyBusy(frame, "map");
     }
+  }
+
+  // A WorkPackage waits for a compute thread within the queue budgets; its reply goes back from
+  // the I/O thread.
+  void QueuePackage(Frame& frame) {
+    std::optional<Lease> queued = queue_quota.Lend(frame.peer_key);
+    std::optional<Lease> bytes =
+        queued ? queue_bytes_quota.Lend(frame.peer_key, frame.bytes) : std::nullopt;
+    if (!bytes) return ReplyBusy(frame, "queued work");
+    if (!FitMaps()) return ReplyBusy(frame, "map");
+    runs.Hold(frame.envelope.run_id());
+    auto leases = std::make_shared<std::pair<Lease, Lease>>(std::move(*queued), std::move(*bytes));
+    return PostFair(frame.peer_key, [this, leases, identity = frame.route,
+                                     request = std::move(frame.envelope), received = Clock::now()] {
+      // Queued past its deadline: its main robot has given up on it (and asked again).
+      if (Clock::now() - received > options.package_deadline) {
+        spdlog::info(
+            "worker: a WorkPackage of run {:016x} waited {} ms: skipped", request.run_id(),
+            std::chrono::duration_cast<std::chrono::milliseconds>(Clock::now() - received).count());
+        return;
+      }
+      auto reply = std::make_shared<wire::Envelope>(RunPackage(request));
+      inbox.Post([this, identity, reply] {
+        if (reply->body_case() != wire::Envelope::BODY_NOT_SET) router.Send(*reply, identity);
+      });
+    });
   }
 
   static wire::Envelope Busy(const wire::Envelope& request) {
