@@ -19,6 +19,7 @@
 #include <spdlog/spdlog.h>
 #include <zmq.hpp>
 
+#include "filter/thread_pool.h"
 #include "security/curve_keys.h"
 #include "security/zap_authenticator.h"
 #include "transport/accounting.h"
@@ -148,6 +149,18 @@ class Inbox {
   std::mutex mutex_;
   std::vector<std::function<void()>> posted_;
 };
+
+// Runs compute() on `pool`, then done(its result, its busy seconds) on the thread that polls
+// `inbox`: how every loop hands matching to the process's threads.
+template <typename Compute, typename Done>
+void Offload(filter::ThreadPool& pool, Inbox& inbox, Compute compute, Done done) {
+  pool.Post([&inbox, compute = std::move(compute), done = std::move(done)] {
+    const auto start = std::chrono::steady_clock::now();
+    auto result = compute();
+    const double busy = Seconds(std::chrono::steady_clock::now() - start);
+    inbox.Post([done, result = std::move(result), busy] { done(result, busy); });
+  });
+}
 
 // The main robot's loop runs only inside the back end's calls; between them (a robot standing
 // still processes no scans) this calls `turn` on a thread of its own every `interval` / 4, under

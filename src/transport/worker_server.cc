@@ -234,27 +234,25 @@ struct WorkerServer::Impl {
         spdlog::warn("worker: could not push to the main robot of run {:016x}",
                      session.machine->run());
     for (SessionTask& task : output.tasks)
-      pool.Post([this, machine = session.machine, task] {
-        const auto start = Clock::now();
-        matching::MatchResult result;
-        // A task that fails ends its session (the main robot resynchronises or rescues); it
-        // must not end the worker, nor leave a session processing forever.
-        if (!Guarded("worker task", [&] { result = machine->Compute(task); })) {
-          return inbox.Post([this, machine] {
+      Offload(
+          pool, inbox,
+          [machine = session.machine, task] {
+            // A task that fails ends its session (the main robot resynchronises or rescues); it
+            // must not end the worker, nor leave a session processing forever.
+            std::optional<matching::MatchResult> result;
+            Guarded("worker task", [&] { result = machine->Compute(task); });
+            return result;
+          },
+          [this, machine = session.machine, task](
+              const std::optional<matching::MatchResult>& result, double busy) {
             auto it = sessions.find(machine->run());
-            if (it == sessions.end() || it->second.machine != machine) return;
+            if (it == sessions.end() || it->second.machine != machine) return;  // replaced since
+            if (result)
+              return Send(it->second, machine->OnResult(task, *result, busy, Clock::now()));
             spdlog::warn("worker: a task of run {:016x} failed: session dropped", machine->run());
             cache.Drop(machine->run());
             sessions.erase(it);
           });
-        }
-        const double busy = Seconds(Clock::now() - start);
-        inbox.Post([this, machine, task, result, busy] {
-          auto it = sessions.find(machine->run());
-          if (it != sessions.end() && it->second.machine == machine)  // not replaced since
-            Send(it->second, machine->OnResult(task, result, busy, Clock::now()));
-        });
-      });
   }
 
   // --- Stateless -------------------------------------------------------------------------------
