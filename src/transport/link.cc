@@ -21,19 +21,61 @@ void MainSecurity::Check(std::size_t endpoints) const {
     throw std::invalid_argument("worker keys without a key pair of our own");
 }
 
-Link WorkerLink(zmq::context_t& context, const MainSecurity& security,
-                const std::vector<std::string>& endpoints, std::size_t m, const std::string& role,
-                const DecodeLimits& limits, std::uint64_t run, Accounting& accounting) {
-  Link link(context, zmq::socket_type::dealer, role + " " + endpoints[m], limits, run);
-  link.Charge(&accounting, static_cast<int>(m));
-  if (security.links.curve()) link.UseCurveClient(*security.links.own, security.worker_keys[m]);
-  return link;
+MainBackend::MainBackend(std::string architecture, const std::vector<std::string>& endpoints,
+                         const MainSecurity& security, const DecodeLimits& limits,
+                         int local_threads)
+    : endpoints_(endpoints),
+      run_id_((security.Check(endpoints.size()), FreshIdentifier())),
+      accounting(architecture, endpoints),
+      pool(std::make_unique<filter::ThreadPool>(std::max(0, local_threads))) {
+  for (std::size_t m = 0; m < endpoints.size(); ++m) {
+    controls.emplace_back(context, zmq::socket_type::dealer,
+                          architecture + " control " + endpoints[m], limits, run_id_);
+    controls.back().Charge(&accounting, static_cast<int>(m));
+    if (security.links.curve())
+      controls.back().UseCurveClient(*security.links.own, security.worker_keys[m]);
+  }
 }
 
-void SayGoodbye(Link& link) {
-  wire::Envelope goodbye;
-  goodbye.mutable_end_session();
-  link.Send(goodbye);
+void MainBackend::StartIdle(std::chrono::milliseconds heartbeat) {
+  idle_.emplace(heartbeat, [this] { Turn(/*idle=*/true); });
+}
+
+void MainBackend::Close() {
+  {
+    const auto hold = Hold();
+    wire::Envelope goodbye;
+    goodbye.mutable_end_session();
+    for (std::size_t m = 0; m < controls.size(); ++m)
+      if (Live(m)) controls[m].Send(goodbye);
+  }
+  idle_.reset();
+  pool.reset();
+}
+
+void MainBackend::JoinWorkers(std::chrono::milliseconds wait) {
+  for (std::size_t m = 0; m < controls.size(); ++m)
+    controls[m].Connect(endpoints_[m], /*immediate=*/true);
+  const auto deadline = std::chrono::steady_clock::now() + wait;
+  auto all_live = [this] {
+    for (std::size_t m = 0; m < controls.size(); ++m)
+      if (!Live(m)) return false;
+    return true;
+  };
+  while (std::chrono::steady_clock::now() < deadline && !all_live()) Turn(/*idle=*/false);
+}
+
+void MainBackend::ForEach(std::size_t count, const std::function<void(std::size_t)>& body) {
+  if (pool->threads() == 0) return filter::MatchingBackend::ForEach(count, body);
+  pool->ForEach(count, body);
+}
+
+nlohmann::json MainBackend::AccountingJson() const {
+  const auto hold = Hold();
+  nlohmann::json json = accounting.ToJson();
+  json["run_id"] = run_id_;
+  AddJson(json);
+  return json;
 }
 
 std::string MemberTopic(std::uint32_t member) {

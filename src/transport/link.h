@@ -8,6 +8,7 @@
 #include <condition_variable>
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <mutex>
 #include <optional>
 #include <span>
@@ -182,13 +183,43 @@ class IdleTurns {
   std::thread thread_;
 };
 
-// A main robot's DEALER to worker `m` (endpoints[m]): a CURVE client of its key or plaintext,
-// charged to member m; not connected yet.
-Link WorkerLink(zmq::context_t& context, const MainSecurity& security,
-                const std::vector<std::string>& endpoints, std::size_t m, const std::string& role,
-                const DecodeLimits& limits, std::uint64_t run, Accounting& accounting);
-// Tells a worker it may forget this run (best effort, nobody waits).
-void SayGoodbye(Link& link);
+// What both main-robot back ends are besides their protocol: the run and its accounting, a
+// control link (DEALER) to each worker, plaintext or a CURVE client of its key, the local threads
+// and the idle turns. Each public call of a derived class holds Hold().
+class MainBackend : public DistributedBackend {
+ public:
+  // The main robot's other matching (the scans between updates) on the local threads, if any.
+  void ForEach(std::size_t count, const std::function<void(std::size_t)>& body) override;
+  nlohmann::json AccountingJson() const override;
+  std::uint64_t run_id() const override { return run_id_; }
+
+ protected:
+  MainBackend(std::string architecture, const std::vector<std::string>& endpoints,
+              const MainSecurity& security, const DecodeLimits& limits, int local_threads);
+  virtual void Turn(bool idle) = 0;  // idle: between calls, on the idle thread
+  virtual bool Live(std::size_t worker) const = 0;
+  virtual void AddJson(nlohmann::json&) const {}  // the architecture's own figures
+  // The last of a derived constructor: from now on Turn(true) runs between calls.
+  void StartIdle(std::chrono::milliseconds heartbeat);
+  // The first of a derived destructor: EndSession to the live workers (best effort), then the
+  // idle turns and the local threads end (their tasks use the derived class's members).
+  void Close();
+  std::unique_lock<std::mutex> Hold() const { return idle_->Hold(); }
+  // Connects the control links and turns until every worker is live or `wait` has passed: those
+  // up now take part from the first scan, the others join when they answer.
+  void JoinWorkers(std::chrono::milliseconds wait);
+
+  const std::vector<std::string> endpoints_;
+  const std::uint64_t run_id_;
+  Accounting accounting;
+  zmq::context_t context;
+  std::vector<Link> controls;  // one per worker, in endpoint order
+  Inbox inbox;
+  std::unique_ptr<filter::ThreadPool> pool;
+
+ private:
+  std::optional<IdleTurns> idle_;
+};
 
 std::uint32_t EndpointPort(std::string_view endpoint);  // tcp://host:port → port
 

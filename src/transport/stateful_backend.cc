@@ -1,12 +1,10 @@
 #include "transport/distributed_backend.h"
 
-#include <mutex>
 #include <numeric>
 #include <optional>
 #include <stdexcept>
 #include <unordered_set>
 
-#include "filter/thread_pool.h"
 #include "transport/link.h"
 #include "transport/stateful.h"
 
@@ -35,20 +33,18 @@ struct ContainerSlot {
   std::vector<Registration> pending;
 };
 
-class StatefulBackend final : public DistributedBackend, private ParticleStore {
+class StatefulBackend final : public MainBackend, private ParticleStore {
  public:
   explicit StatefulBackend(StatefulOptions stateful_options)
-      : options(std::move(stateful_options)),
-        run_id_((options.security.Check(options.endpoints.size()), FreshIdentifier())),
-        accounting("stateful", options.endpoints),
+      : MainBackend("stateful", stateful_options.endpoints, stateful_options.security,
+                    stateful_options.limits, stateful_options.local_threads),
+        options(std::move(stateful_options)),
         zap(options.security.links.curve() ? std::make_unique<security::ZapAuthenticator>(
                                                  context, options.security.links.allowed)
                                            : nullptr),
         pub(context, zmq::socket_type::pub, "stateful broadcast", options.limits, run_id_),
         pull(context, zmq::socket_type::pull, "stateful recipient", options.limits, run_id_),
-        peers(options.endpoints.size(), PatchLedger::kNobody),
-        pool(std::max(0, options.local_threads)) {
-    const auto hold = idle.Hold();  // its thread may turn as soon as it exists (TSan found it)
+        peers(options.endpoints.size(), PatchLedger::kNobody) {
     if (!options.split.empty() && options.split.size() != options.endpoints.size())
       throw std::invalid_argument("split has " + std::to_string(options.split.size()) +
                                   " counts for " + std::to_string(options.endpoints.size()) +
@@ -60,20 +56,14 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
     pub.Bind("tcp://*:*");
     pull.Bind("tcp://*:*");
     pub.Charge(&accounting, Accounting::kLocal);
-    for (std::size_t m = 0; m < options.endpoints.size(); ++m)
-      controls.push_back(WorkerLink(context, options.security, options.endpoints, m,
-                                    "stateful control", options.limits, run_id_, accounting));
+    StartIdle(options.heartbeat);
   }
 
-  ~StatefulBackend() override {
-    const auto hold = idle.Hold();
-    for (std::size_t m = 0; coordinator && m < controls.size(); ++m)
-      if (coordinator->live(static_cast<int>(m))) SayGoodbye(controls[m]);
-  }
+  ~StatefulBackend() override { Close(); }
 
   void Start(int particle_count, const matching::MatcherOptions& matcher_options,
              const grid::GridOptions& grid) override {
-    const auto hold = idle.Hold();
+    const auto hold = Hold();
     if (std::accumulate(options.split.begin(), options.split.end(), 0) > particle_count)
       throw std::invalid_argument("the split hands out more than " +
                                   std::to_string(particle_count) + " particles");
@@ -85,12 +75,8 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
     start.set_reply_port(EndpointPort(pull.LastEndpoint()));
     coordinator.emplace(static_cast<int>(controls.size()), options, accounting,
                         static_cast<ParticleStore&>(*this), start);
-    for (std::size_t m = 0; m < controls.size(); ++m)
-      controls[m].Connect(options.endpoints[m], /*immediate=*/true);
     coordinator->Start(particle_count, 0, Clock::now());
-    // Workers that are up now take part from the first scan; the others join when they answer.
-    const auto deadline = Clock::now() + options.join_wait;
-    while (Clock::now() < deadline && !coordinator->AllLive()) Turn();
+    JoinWorkers(options.join_wait);
     std::vector<int> identity(static_cast<std::size_t>(particle_count));
     std::iota(identity.begin(), identity.end(), 0);
     coordinator->BeginSync(std::move(identity), /*force_index=*/true, Clock::now());
@@ -99,7 +85,7 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
 
   std::vector<matching::MatchResult> ProcessParticles(
       const filter::ScanStep& scan_step, std::span<const filter::ParticleWork> w) override {
-    const auto hold = idle.Hold();
+    const auto hold = Hold();
     step_scan = std::make_shared<const StepScan>(
         StepScan{scan_step.sequence, *scan_step.scan, *scan_step.prepared});
     step_match = scan_step.match;
@@ -113,31 +99,19 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
   }
 
   void Resample(std::span<const int> parents) override {
-    const auto hold = idle.Hold();
+    const auto hold = Hold();
     coordinator->BeginSync({parents.begin(), parents.end()}, false, Clock::now());
     while (!coordinator->SyncDone()) Turn();
   }
   const grid::OccupancyGrid& Map(int slot) override {
-    const auto hold = idle.Hold();
+    const auto hold = Hold();
     Flush(static_cast<std::size_t>(slot));
     return container[static_cast<std::size_t>(slot)].map.grid();
   }
 
-  // The main robot's other matching (the scans between updates) on the local threads, if any.
-  void ForEach(std::size_t count, const std::function<void(std::size_t)>& body) override {
-    if (pool.threads() == 0) return filter::MatchingBackend::ForEach(count, body);
-    pool.ForEach(count, body);
-  }
-
-  nlohmann::json AccountingJson() const override {
-    const auto hold = idle.Hold();
-    nlohmann::json json = accounting.ToJson();
-    json["run_id"] = run_id_;
+  void AddJson(nlohmann::json& json) const override {
     json["split"] = coordinator ? coordinator->Split() : std::vector<int>{};
-    return json;
   }
-
-  std::uint64_t run_id() const override { return run_id_; }
 
   std::string ReplyEndpoint() const override {
     return "tcp://127.0.0.1:" + std::to_string(EndpointPort(pull.LastEndpoint()));
@@ -145,6 +119,10 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
 
  private:
   // --- the loop ----------------------------------------------------------------------------------
+
+  bool Live(std::size_t worker) const override {
+    return coordinator && coordinator->live(static_cast<int>(worker));
+  }
 
   // Between calls, on the idle thread: the heartbeat. What comes back (Pongs) is dropped: joins
   // and everything else wait for the next call.
@@ -155,7 +133,8 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
     for (Link& control : controls) control.Drain([](const Frame&) {});
   }
 
-  void Turn() {
+  void Turn(bool idle = false) override {
+    if (idle) return IdleTurn();
     Execute(coordinator->TakeOutput());
     std::vector<zmq::pollitem_t> items{pull.PollItem(), inbox.PollItem()};
     for (Link& control : controls) items.push_back(control.PollItem());
@@ -175,7 +154,7 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
         if (frame.envelope.has_busy()) coordinator->OnBusy(static_cast<int>(m));
       });
     inbox.RunAll();
-    ran_task = pool.threads() == 0 && pool.RunOne();  // no local threads: rescues run here
+    ran_task = pool->threads() == 0 && pool->RunOne();  // no local threads: rescues run here
     coordinator->Tick(Clock::now());
     Execute(coordinator->TakeOutput());
   }
@@ -204,19 +183,20 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
                    : MemberTopic(static_cast<std::uint32_t>(broadcast.member)),
                broadcast.charged);
     for (std::uint32_t slot : output.local)
-      pool.Post([this, slot, w = work[slot], scan = step_scan, match = step_match] {
-        const Time start = Clock::now();
-        Flush(slot);
-        ContainerSlot& entry = container[slot];
-        const filter::ScanStep step{scan->step, &scan->scan, &scan->prepared, match};
-        const matching::MatchResult result =
-            filter::ProcessParticle(entry.map.grid(), step, w, matcher);
-        entry.map.NameChanges(scan->step, slot);
-        const double busy = Seconds(Clock::now() - start);
-        inbox.Post([this, slot, result, busy] {
-          coordinator->OnLocalResult(slot, result, busy, Clock::now());
-        });
-      });
+      Offload(
+          *pool, inbox,
+          [this, slot, w = work[slot], scan = step_scan, match = step_match] {
+            Flush(slot);
+            ContainerSlot& entry = container[slot];
+            const filter::ScanStep step{scan->step, &scan->scan, &scan->prepared, match};
+            const matching::MatchResult result =
+                filter::ProcessParticle(entry.map.grid(), step, w, matcher);
+            entry.map.NameChanges(scan->step, slot);
+            return result;
+          },
+          [this, slot](const matching::MatchResult& result, double busy) {
+            coordinator->OnLocalResult(slot, result, busy, Clock::now());
+          });
   }
 
   // --- the Particle Container --------------------------------------------------------------------
@@ -272,13 +252,9 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
   }
 
   StatefulOptions options;
-  std::uint64_t run_id_;
-  Accounting accounting;
-  zmq::context_t context;
   // CURVE: the ZAP handler, before every CURVE socket and destroyed after them (member order).
   std::unique_ptr<security::ZapAuthenticator> zap;
   Link pub, pull;
-  std::vector<Link> controls;
   std::optional<Coordinator> coordinator;
   PatchLedger ledger;
   std::vector<int> peers;  // each member's current peer in the ledger
@@ -289,11 +265,7 @@ class StatefulBackend final : public DistributedBackend, private ParticleStore {
   std::shared_ptr<const StepScan> step_scan;
   bool step_match = true;
   std::span<const filter::ParticleWork> work;
-
-  Inbox inbox;
   bool ran_task = false;
-  filter::ThreadPool pool;  // its threads end before what their tasks use
-  IdleTurns idle{options.heartbeat, [this] { IdleTurn(); }};  // ends first
 };
 
 }  // namespace

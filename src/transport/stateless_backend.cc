@@ -1,9 +1,7 @@
 #include "transport/distributed_backend.h"
 
 #include <algorithm>
-#include <mutex>
 
-#include "filter/thread_pool.h"
 #include "grid/patch_pool.h"
 #include "transport/link.h"
 #include "transport/stateless.h"
@@ -67,49 +65,37 @@ struct SlotMap {
   }
 };
 
-class StatelessBackend final : public DistributedBackend {
+class StatelessBackend final : public MainBackend {
  public:
   explicit StatelessBackend(StatelessOptions stateless_options)
-      : options(std::move(stateless_options)),
-        run_id_((options.security.Check(options.endpoints.size()), FreshIdentifier())),
-        accounting("stateless", options.endpoints),
-        local_busy(static_cast<std::size_t>(std::max(0, options.local_threads)), false),
-        pool(std::max(0, options.local_threads)) {
-    const auto hold = idle.Hold();  // its thread may turn as soon as it exists (TSan found it)
+      : MainBackend("stateless", stateless_options.endpoints, stateless_options.security,
+                    stateless_options.limits, stateless_options.local_threads),
+        options(std::move(stateless_options)),
+        local_busy(static_cast<std::size_t>(std::max(0, options.local_threads)), false) {
     const RequesterTimes times{options.request_timeout, options.retry_interval, options.heartbeat,
                                options.pipeline_depth};
     for (std::size_t m = 0; m < options.endpoints.size(); ++m)
-      remotes.push_back({static_cast<int>(m), options.endpoints[m], Requester(times),
-                         WorkerLink(context, options.security, options.endpoints, m,
-                                    "stateless requester", options.limits, run_id_, accounting)});
+      remotes.push_back({static_cast<int>(m), options.endpoints[m], Requester(times), controls[m]});
+    StartIdle(options.heartbeat);
   }
 
-  ~StatelessBackend() override {
-    const auto hold = idle.Hold();
-    for (Remote& remote : remotes)
-      if (remote.machine.live()) SayGoodbye(remote.link);
-  }
+  ~StatelessBackend() override { Close(); }
 
   void Start(int particle_count, const matching::MatcherOptions& matcher_options,
              const grid::GridOptions& grid_options) override {
-    const auto hold = idle.Hold();
+    const auto hold = Hold();
     matcher = matcher_options;
     SetOptions(options_package, matcher, grid_options);
     maps.assign(static_cast<std::size_t>(particle_count), SlotMap(grid_options));
     last_executor.assign(static_cast<std::size_t>(particle_count), -1);
     if (started) return;
     started = true;
-    for (Remote& remote : remotes) remote.link.Connect(remote.endpoint, /*immediate=*/true);
-    // Workers that are up now take part from the first scan; the others join when they answer.
-    const auto deadline = Clock::now() + options.join_wait;
-    while (Clock::now() < deadline &&
-           !std::all_of(remotes.begin(), remotes.end(), [](auto& r) { return r.machine.live(); }))
-      Turn();
+    JoinWorkers(options.join_wait);
   }
 
   std::vector<matching::MatchResult> ProcessParticles(
       const filter::ScanStep& scan_step, std::span<const filter::ParticleWork> w) override {
-    const auto hold = idle.Hold();
+    const auto hold = Hold();
     step = &scan_step;
     work = w;
     scan_proto = ToProto(*scan_step.scan);
@@ -136,42 +122,29 @@ class StatelessBackend final : public DistributedBackend {
   }
 
   void Resample(std::span<const int> parents) override {
-    const auto hold = idle.Hold();
+    const auto hold = Hold();
     filter::ApplyParents(maps, parents);
     filter::ApplyParents(last_executor, parents);
     for (std::size_t slot = 0; slot < parents.size(); ++slot)
       if (parents[slot] != static_cast<int>(slot)) maps[slot].made_at.reset();
   }
   const grid::OccupancyGrid& Map(int slot) override {
-    const auto hold = idle.Hold();
+    const auto hold = Hold();
     return maps[static_cast<std::size_t>(slot)].Materialize().grid();
   }
-
-  nlohmann::json AccountingJson() const override {
-    const auto hold = idle.Hold();
-    nlohmann::json json = accounting.ToJson();
-    json["run_id"] = run_id_;
-    return json;
-  }
-
-  // The main robot's other matching (the scans between updates) on the local threads, if any.
-  void ForEach(std::size_t count, const std::function<void(std::size_t)>& body) override {
-    if (pool.threads() == 0) return filter::MatchingBackend::ForEach(count, body);
-    pool.ForEach(count, body);
-  }
-
-  std::uint64_t run_id() const override { return run_id_; }
 
  private:
   struct Remote {
     int index;
     std::string endpoint;
     Requester machine;
-    Link link;
+    Link& link;
     int peer = PatchLedger::kNobody;
   };
 
   // --- the loop ----------------------------------------------------------------------------------
+
+  bool Live(std::size_t worker) const override { return remotes[worker].machine.live(); }
 
   int Alive() const {
     int alive = static_cast<int>(local_busy.size());
@@ -181,7 +154,7 @@ class StatelessBackend final : public DistributedBackend {
 
   // One turn: pings, time-outs and new requests; local work; then waiting for what comes back
   // (between calls, on the idle thread: the heartbeat, and no waiting).
-  void Turn(bool wait = true) {
+  void Turn(bool idle = false) override {
     Time now = Clock::now();
     Time next = now + std::chrono::milliseconds(10);
     for (Remote& remote : remotes) {
@@ -200,7 +173,7 @@ class StatelessBackend final : public DistributedBackend {
     std::vector<zmq::pollitem_t> items{inbox.PollItem()};
     for (Remote& remote : remotes) items.push_back(remote.link.PollItem());
     Poll(items, std::chrono::duration_cast<std::chrono::milliseconds>(
-                    wait ? std::max(next - Clock::now(), Time::duration{}) : Time::duration{}));
+                    !idle ? std::max(next - Clock::now(), Time::duration{}) : Time::duration{}));
     for (Remote& remote : remotes)
       remote.link.Drain([&](Frame& frame) { OnMessage(remote, frame.envelope); },
                         [&] {  // garbage from the worker: do not trust it with more work now
@@ -396,16 +369,14 @@ class StatelessBackend final : public DistributedBackend {
       const std::vector<int> slots = queue.Take(static_cast<std::size_t>(executor), 1, Alive());
       if (slots.empty()) return;
       local_busy[j] = true;
-      pool.Post([this, slot = slots.front(), executor, j] {
-        const Time start = Clock::now();
-        const matching::MatchResult result = ProcessLocal(slot);
-        const double busy = Seconds(Clock::now() - start);
-        inbox.Post([this, slot, executor, j, result, busy] {
-          local_busy[j] = false;
-          accounting.Matched(Accounting::kLocal, 1, busy);
-          Finish(slot, result, executor);
-        });
-      });
+      const int slot = slots.front();
+      Offload(
+          *pool, inbox, [this, slot] { return ProcessLocal(slot); },
+          [this, slot, executor, j](const matching::MatchResult& result, double busy) {
+            local_busy[j] = false;
+            accounting.Matched(Accounting::kLocal, 1, busy);
+            Finish(slot, result, executor);
+          });
     }
   }
 
@@ -416,9 +387,6 @@ class StatelessBackend final : public DistributedBackend {
   }
 
   StatelessOptions options;
-  std::uint64_t run_id_;
-  Accounting accounting;
-  zmq::context_t context;
   std::vector<Remote> remotes;
   bool started = false;
   PatchLedger ledger;
@@ -436,9 +404,6 @@ class StatelessBackend final : public DistributedBackend {
   std::size_t remaining = 0;
 
   std::vector<bool> local_busy;
-  Inbox inbox;
-  filter::ThreadPool pool;  // its threads end before what their tasks use
-  IdleTurns idle{options.heartbeat, [this] { Turn(/*wait=*/false); }};  // ends first
 };
 
 }  // namespace
