@@ -102,33 +102,8 @@ struct WorkerServer::Impl {
     if (!runs.Admit(run, frame.peer_key, claims, KindName(frame.envelope), Clock::now()))
       return ReplyBusy(frame, "runs");
     switch (kind) {
-      case wire::Envelope::kWorkPackage: {
-        std::optional<Lease> queued = queue_quota.Lend(frame.peer_key);
-        std::optional<Lease> bytes =
-            queued ? queue_bytes_quota.Lend(frame.peer_key, frame.bytes) : std::nullopt;
-        if (!bytes) return ReplyBusy(frame, "queued work");
-        if (!FitMaps()) return ReplyBusy(frame, "map");
-        runs.Hold(run);
-        auto leases =
-            std::make_shared<std::pair<Lease, Lease>>(std::move(*queued), std::move(*bytes));
-        return PostFair(
-            frame.peer_key, [this, leases, identity = frame.route,
-                             request = std::move(frame.envelope), received = Clock::now()] {
-              // Queued past its deadline: its main robot has given up on it (and asked again).
-              if (Clock::now() - received > options.package_deadline) {
-                spdlog::info(
-                    "worker: a WorkPackage of run {:016x} waited {} ms: skipped", request.run_id(),
-                    std::chrono::duration_cast<std::chrono::milliseconds>(Clock::now() - received)
-                        .count());
-                return;
-              }
-              auto reply = std::make_shared<wire::Envelope>(RunPackage(request));
-              inbox.Post([this, identity, reply] {
-                if (reply->body_case() != wire::Envelope::BODY_NOT_SET)
-                  router.Send(*reply, identity);
-              });
-            });
-      }
+      case wire::Envelope::kWorkPackage:
+        return QueuePackage(frame);
       case wire::Envelope::kPing:
         return ReplyPong(frame.route, run, frame.envelope.ping().nonce());
       case wire::Envelope::kStartPackage:
@@ -151,6 +126,32 @@ struct WorkerServer::Impl {
     } catch (const OverBudget&) {
       ReplyBusy(frame, "map");
     }
+  }
+
+  // A WorkPackage waits for a compute thread within the queue budgets; its reply goes back from
+  // the I/O thread.
+  void QueuePackage(Frame& frame) {
+    std::optional<Lease> queued = queue_quota.Lend(frame.peer_key);
+    std::optional<Lease> bytes =
+        queued ? queue_bytes_quota.Lend(frame.peer_key, frame.bytes) : std::nullopt;
+    if (!bytes) return ReplyBusy(frame, "queued work");
+    if (!FitMaps()) return ReplyBusy(frame, "map");
+    runs.Hold(frame.envelope.run_id());
+    auto leases = std::make_shared<std::pair<Lease, Lease>>(std::move(*queued), std::move(*bytes));
+    return PostFair(frame.peer_key, [this, leases, identity = frame.route,
+                                     request = std::move(frame.envelope), received = Clock::now()] {
+      // Queued past its deadline: its main robot has given up on it (and asked again).
+      if (Clock::now() - received > options.package_deadline) {
+        spdlog::info(
+            "worker: a WorkPackage of run {:016x} waited {} ms: skipped", request.run_id(),
+            std::chrono::duration_cast<std::chrono::milliseconds>(Clock::now() - received).count());
+        return;
+      }
+      auto reply = std::make_shared<wire::Envelope>(RunPackage(request));
+      inbox.Post([this, identity, reply] {
+        if (reply->body_case() != wire::Envelope::BODY_NOT_SET) router.Send(*reply, identity);
+      });
+    });
   }
 
   static wire::Envelope Busy(const wire::Envelope& request) {
@@ -233,27 +234,25 @@ struct WorkerServer::Impl {
         spdlog::warn("worker: could not push to the main robot of run {:016x}",
                      session.machine->run());
     for (SessionTask& task : output.tasks)
-      pool.Post([this, machine = session.machine, task] {
-        const auto start = Clock::now();
-        matching::MatchResult result;
-        // A task that fails ends its session (the main robot resynchronises or rescues); it
-        // must not end the worker, nor leave a session processing forever.
-        if (!Guarded("worker task", [&] { result = machine->Compute(task); })) {
-          return inbox.Post([this, machine] {
+      Offload(
+          pool, inbox,
+          [machine = session.machine, task] {
+            // A task that fails ends its session (the main robot resynchronises or rescues); it
+            // must not end the worker, nor leave a session processing forever.
+            std::optional<matching::MatchResult> result;
+            Guarded("worker task", [&] { result = machine->Compute(task); });
+            return result;
+          },
+          [this, machine = session.machine, task](
+              const std::optional<matching::MatchResult>& result, double busy) {
             auto it = sessions.find(machine->run());
-            if (it == sessions.end() || it->second.machine != machine) return;
+            if (it == sessions.end() || it->second.machine != machine) return;  // replaced since
+            if (result)
+              return Send(it->second, machine->OnResult(task, *result, busy, Clock::now()));
             spdlog::warn("worker: a task of run {:016x} failed: session dropped", machine->run());
             cache.Drop(machine->run());
             sessions.erase(it);
           });
-        }
-        const double busy = Seconds(Clock::now() - start);
-        inbox.Post([this, machine, task, result, busy] {
-          auto it = sessions.find(machine->run());
-          if (it != sessions.end() && it->second.machine == machine)  // not replaced since
-            Send(it->second, machine->OnResult(task, result, busy, Clock::now()));
-        });
-      });
   }
 
   // --- Stateless -------------------------------------------------------------------------------
@@ -381,31 +380,25 @@ struct WorkerServer::Impl {
 
   std::optional<LastMap> TakeLastMap(std::uint64_t run, std::uint32_t slot) {
     std::lock_guard lock(last_maps_mutex);
-    auto it = last_maps.find({run, slot});
-    if (it == last_maps.end()) return std::nullopt;
-    LastMap last = std::move(it->second);
-    last_map_bytes -= last.map.table_bytes();
-    last_maps.erase(it);
-    return last;
+    auto node = last_maps.extract({run, slot});
+    if (node.empty()) return std::nullopt;
+    return std::move(node.mapped());
   }
 
   void PutLastMap(std::uint64_t run, std::uint32_t slot, LastMap map) {
     std::lock_guard lock(last_maps_mutex);
-    last_map_bytes += map.map.table_bytes();
-    auto [it, added] = last_maps.try_emplace({run, slot}, std::move(map));
-    if (!added) {
-      last_map_bytes -= it->second.map.table_bytes();
-      it->second = std::move(map);
-    }
+    last_maps.insert_or_assign({run, slot}, std::move(map));
   }
 
   // --- the map budget --------------------------------------------------------------------------
 
   std::size_t MapBytes() {
+    std::size_t bytes = static_cast<std::size_t>(std::max<std::int64_t>(grid::LivePatches(), 0)) *
+                            sizeof(grid::Patch) +
+                        session_table_bytes;
     std::lock_guard lock(last_maps_mutex);
-    return static_cast<std::size_t>(std::max<std::int64_t>(grid::LivePatches(), 0)) *
-               sizeof(grid::Patch) +
-           last_map_bytes + session_table_bytes;
+    for (const auto& [key, last] : last_maps) bytes += last.map.table_bytes();
+    return bytes;
   }
 
   // Within the map budget with `extra` bytes more, after dropping Stateless last maps (a cache)
@@ -427,10 +420,7 @@ struct WorkerServer::Impl {
   }
 
   void DropLastMapsLocked(std::uint64_t run) {
-    std::erase_if(last_maps, [&](const auto& entry) {
-      if (entry.first.first == run) last_map_bytes -= entry.second.map.table_bytes();
-      return entry.first.first == run;
-    });
+    std::erase_if(last_maps, [&](const auto& entry) { return entry.first.first == run; });
   }
 
   // --- forgetting ------------------------------------------------------------------------------
@@ -469,7 +459,6 @@ struct WorkerServer::Impl {
 
   std::mutex last_maps_mutex;
   std::map<std::pair<std::uint64_t, std::uint32_t>, LastMap> last_maps;  // (run, slot)
-  std::size_t last_map_bytes = 0;                                        // their tables
   std::mutex fair_mutex;
   std::map<std::string, std::deque<std::function<void()>>> fair_waiting;  // per peer key
   std::string fair_last;                                                  // the key served last
