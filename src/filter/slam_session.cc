@@ -326,29 +326,33 @@ void SlamSession::MatchAgainstFinalMap(std::span<const TrajectoryPoint> correcte
   const grid::OccupancyGrid map = LocalMap(map_poses, map_scans, options.matcher, options.grid);
   const MotionModelOptions odometry_noise = SmoothingOdometryNoise(options);
   const double jitter = options.trajectory.matched_timing_noise ? StampJitter(stamps_) : 0.0;
-  for (std::size_t k = 0; k < corrected.size(); ++k) {
+  // Each interval on its own (its frames matched, then smoothed; it writes only its own frames'
+  // poses), all of them in one ForEach: on the matching threads when the back end has them. One
+  // ForEach per interval (~12 frames each on the Intel log) left a thread idle at the end of each.
+  backend_.ForEach(corrected.size(), [&](std::size_t k) {
     const std::size_t first = corrected[k].frame;
     const bool open = k + 1 == corrected.size();
     const std::size_t last = open ? stamps_.size() - 1 : corrected[k + 1].frame;
-    // The interval's frames that have a scan: index in the interval, scan.
-    std::vector<std::pair<std::size_t, const geometry::LaserScan*>> frames;
-    for (std::size_t frame = first + 1; frame < last + (open ? 1 : 0); ++frame)
-      if (const geometry::LaserScan* scan = final_scans_(frame)) frames.emplace_back(frame - first, scan);
-    if (frames.empty()) continue;
+    if (last - first < (open ? 1 : 2)) return;  // no frame between
     const std::span<const geometry::Pose2> odometry = std::span(odometry_).subspan(first, last - first + 1);
-    const auto spread = SpreadInterval(odometry, corrected[k].pose, open ? nullptr : &corrected[k + 1].pose,
-                                       options.motion);
-    std::vector<FrameMatch> matches(odometry.size());
-    backend_.ForEach(frames.size(), [&](std::size_t i) {
-      const auto [index, scan] = frames[i];
-      matches[index] = MatchBetweenUpdates(map, spread[index].mean, *scan, options.matcher);
-    });
+    std::vector<FrameMatch> matches;
+    std::vector<matching::PoseGaussian> spread;
+    for (std::size_t frame = first + 1; frame < last + (open ? 1 : 0); ++frame) {
+      const geometry::LaserScan* scan = final_scans_(frame);
+      if (!scan) continue;
+      if (matches.empty()) {
+        spread = SpreadInterval(odometry, corrected[k].pose, open ? nullptr : &corrected[k + 1].pose, options.motion);
+        matches.resize(odometry.size());
+      }
+      matches[frame - first] = MatchBetweenUpdates(map, spread[frame - first].mean, *scan, options.matcher);
+    }
+    if (matches.empty()) return;
     const OdometryTiming timing = IntervalTiming(odometry, std::span(stamps_).subspan(first, last - first + 1), jitter);
     const std::vector<geometry::Pose2> smoothed =
         SmoothInterval(odometry, spread, matches, open, odometry_noise, timing);
     for (std::size_t index = 1; index < (open ? odometry.size() : odometry.size() - 1); ++index)
       poses[first + index].pose = smoothed[index];
-  }
+  });
 }
 
 void SlamSession::MatchReadyIntervals() {
