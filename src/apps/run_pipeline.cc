@@ -19,6 +19,7 @@
 #include "grid/patch_pool.h"
 #include "io/carmen_writer.h"
 #include "io/map_writer.h"
+#include "io/packed_ranges.h"
 
 #ifndef DGMAP_VERSION
 #define DGMAP_VERSION "unknown"
@@ -68,6 +69,15 @@ RunSummary RunSlam(const RunRequest& request) {
     log.frames.resize(*request.max_scans);
     if (!log.logged_poses.empty()) log.logged_poses.resize(*request.max_scans);
   }
+  // The ranges wait packed (Intel: 2.5 instead of 9.8 MB at the particle maps' peak); each frame
+  // gets its own back while the session takes it, and all of them after the run (the corrected log
+  // and the matching against the final map read them).
+  const io::PackedRanges packed_ranges(log.frames);
+  const auto frame_at = [&log, &packed_ranges](std::size_t i) {
+    geometry::SensorFrame frame = log.frames[i];
+    packed_ranges.Unpack(i, frame.scan);
+    return frame;
+  };
   const auto read_done = Clock::now();
   std::vector<eval::Relation> relations;
   if (!request.relations.empty()) relations = eval::ReadRelations(request.relations);
@@ -106,10 +116,10 @@ RunSummary RunSlam(const RunRequest& request) {
   Progress progress(request.progress, log.frames.size());
   // One frame, offline or in real time; `scan_dropped`: only its odometry reaches the filter.
   const auto step = [&](std::size_t i, bool scan_dropped) {
-    const geometry::SensorFrame& frame = log.frames[i];
+    const geometry::SensorFrame& frame = log.frames[i];  // without its ranges
     const auto step_start = Clock::now();
     const filter::StepOutcome outcome =
-        scan_dropped ? session.AddOdometry(frame.scan.stamp, frame.odometry) : session.Add(frame);
+        scan_dropped ? session.AddOdometry(frame.scan.stamp, frame.odometry) : session.Add(frame_at(i));
     frame_scans.push_back(scan_dropped ? kNoScan : i);
     const double seconds = Seconds(Clock::now() - step_start);
     slam_seconds += seconds;
@@ -179,7 +189,7 @@ RunSummary RunSlam(const RunRequest& request) {
       const auto announce = [&](std::size_t i) {
         if (i >= log.frames.size()) return;
         const auto start = Clock::now();
-        session.Announce(log.frames[i]);
+        session.Announce(frame_at(i));
         slam_seconds += Seconds(Clock::now() - start);
       };
       for (std::size_t i = 0; i < filter::SlamSession::kAnnounceAhead; ++i) announce(i);
@@ -203,6 +213,7 @@ RunSummary RunSlam(const RunRequest& request) {
   backend.backend->ReleaseMaps();
   grid::ReleaseIdlePatchBlocks();
   malloc_trim(0);
+  for (std::size_t i = 0; i < log.frames.size(); ++i) packed_ranges.Unpack(i, log.frames[i].scan);
 
   // Outputs: the trajectory first (cheapest and most valuable), then the map, the log, the stats.
   // BestTrajectory matches the frames between updates against the final map (matched_final_map):

@@ -11,7 +11,8 @@ add_library(dgmap_io
   line_reader.cc
   log_reader.cc
   map_writer.cc
-  odometry_interpolation.cc)
+  odometry_interpolation.cc
+  packed_ranges.cc)
 target_link_libraries(dgmap_io
   PUBLIC dgmap_geometry dgmap_grid
   PRIVATE ZLIB::ZLIB PNG::PNG dgmap_warnings)
@@ -77,7 +78,8 @@ set(DGMAP_IO_TEST_SOURCES
   log_reader_test.cc
   map_writer_test.cc
   mutated_input_test.cc
-  odometry_interpolation_test.cc)
+  odometry_interpolation_test.cc
+  packed_ranges_test.cc)
 if(DGMAP_IO_HAS_BAG)
   # The bag tests write their small bags with rosbag_storage, built as C++17 like rosbag_access.
   add_library(dgmap_io_rosbag_test_writer OBJECT rosbag_test_writer.cc)
