@@ -312,6 +312,36 @@ LikelihoodAndScore Likelihood(const OccupancyGrid& map, const Pose2& pose, const
 
 namespace {
 
+// The scores of the poses the hill climber tried at its current step sizes: a climb that turns
+// (+x, then +y, then −x) comes back to a pose it tried before, and where the pose is the same bit
+// for bit its score is known. (Poses tried at other step sizes do not recur.)
+class ScoreMemo {
+ public:
+  void Clear() { size_ = 0; }
+  const double* Find(const Pose2& pose) const {
+    const Key key = KeyOf(pose);
+    for (std::size_t i = 0; i < size_; ++i)
+      if (entries_[i].key == key) return &entries_[i].score;
+    return nullptr;
+  }
+  void Add(const Pose2& pose, double score) {
+    if (size_ < entries_.size()) entries_[size_++] = {KeyOf(pose), score};
+  }
+
+ private:
+  using Key = std::array<std::uint64_t, 3>;
+  static Key KeyOf(const Pose2& pose) {
+    return {std::bit_cast<std::uint64_t>(pose.x), std::bit_cast<std::uint64_t>(pose.y),
+            std::bit_cast<std::uint64_t>(pose.theta)};
+  }
+  struct Entry {
+    Key key;
+    double score;
+  };
+  std::array<Entry, 64> entries_{};
+  std::size_t size_ = 0;
+};
+
 MatchResult HillClimbWith(BeamEvaluator& evaluator, const Pose2& start, const MatcherOptions& options) {
   MatchResult result;
   Pose2 current = start;
@@ -324,6 +354,8 @@ MatchResult HillClimbWith(BeamEvaluator& evaluator, const Pose2& start, const Ma
   // The move that led to the current pose, if the steps have not changed since: its opposite
   // leads back to the previous pose, whose score is known to be lower, so it is not evaluated.
   int came_by = -1;
+  ScoreMemo memo;
+  memo.Add(current, current_score);
   do {
     if (best_score >= current_score) {
       // No move improved: refine the steps.
@@ -331,6 +363,8 @@ MatchResult HillClimbWith(BeamEvaluator& evaluator, const Pose2& start, const Ma
       linear_step *= 0.5;
       angular_step *= 0.5;
       came_by = -1;
+      memo.Clear();
+      memo.Add(current, current_score);
     }
     best_score = current_score;
     Pose2 best_local = current;
@@ -345,8 +379,14 @@ MatchResult HillClimbWith(BeamEvaluator& evaluator, const Pose2& start, const Ma
     };
     for (int move = 0; move < 6; ++move) {
       if (came_by >= 0 && move == (came_by ^ 1)) continue;  // moves come in opposite pairs
-      const double candidate_score = ScoreWith(evaluator, moves[move], options);
-      ++evaluations;
+      double candidate_score;
+      if (const double* known = memo.Find(moves[move])) {
+        candidate_score = *known;
+      } else {
+        candidate_score = ScoreWith(evaluator, moves[move], options);
+        memo.Add(moves[move], candidate_score);
+        ++evaluations;
+      }
       if (candidate_score > current_score) {
         current_score = candidate_score;
         best_local = moves[move];
