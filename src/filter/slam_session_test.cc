@@ -539,7 +539,12 @@ TEST(SlamSessionTrajectory, MatchedAgainstTheFinalMapFromTheCallersScans) {
   EXPECT_TRUE(kept_none);
   EXPECT_TRUE(kept_none_backwards);
   EXPECT_FALSE(kept_none_without);  // without the caller's scans, the window keeps its own
-  EXPECT_GT(backwards_backend.calls, 100u);  // the final matching ran on the back end's ForEach
+  // The final matching ran on the back end's ForEach, one index per interval (an update and the
+  // frames after it), in reverse order here.
+  const auto updates = static_cast<std::size_t>(
+      std::count_if(final_map.begin(), final_map.end(), [](const StampedFramePose& p) { return p.processed; }));
+  EXPECT_GT(updates, 10u);
+  EXPECT_EQ(backwards_backend.calls, updates);
   const auto window = RunSession(drive, BetweenUpdates::kMatched);
   const auto interpolated = RunSession(drive, BetweenUpdates::kInterpolated);
   ASSERT_EQ(final_map.size(), window.size());
