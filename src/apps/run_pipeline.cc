@@ -69,7 +69,7 @@ RunSummary RunSlam(const RunRequest& request) {
     log.frames.resize(*request.max_scans);
     if (!log.logged_poses.empty()) log.logged_poses.resize(*request.max_scans);
   }
-  // The ranges wait packed (Intel: 2.5 instead of 9.8 MB at the particle maps' peak); each frame
+  // The ranges wait packed (Intel: 2.7 instead of 9.8 MB at the particle maps' peak); each frame
   // gets its own back while the session takes it, and all of them after the run (the corrected log
   // and the matching against the final map read them).
   const io::PackedRanges packed_ranges(log.frames);

@@ -314,7 +314,8 @@ namespace {
 
 // The scores of the poses the hill climber tried at its current step sizes: a climb that turns
 // (+x, then +y, then −x) comes back to a pose it tried before, and where the pose is the same bit
-// for bit its score is known. (Poses tried at other step sizes do not recur.)
+// for bit its score is known. (It starts again at each refinement: poses of other step sizes
+// rarely recur.)
 class ScoreMemo {
  public:
   void Clear() { size_ = 0; }
