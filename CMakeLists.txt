@@ -23,9 +23,9 @@ if(DGMAP_SANITIZE STREQUAL "address")
                       -fno-omit-frame-pointer -g1 -O1)
   add_link_options(-fsanitize=address,undefined)
 elseif(DGMAP_SANITIZE STREQUAL "thread")
-  # GCC warns that TSan does not model std::atomic_thread_fence (grid/occupancy_grid.cc's
-  # copy-on-write uses one); a warning here, not an error: a race TSan reports there is checked.
-  add_compile_options(-fsanitize=thread -fno-omit-frame-pointer -g1 -O1 -Wno-error=tsan)
+  # (No std::atomic_thread_fence is compiled here, which TSan does not model and GCC warns of:
+  # grid/occupancy_grid.cc's copy-on-write takes its acquire another way in this tree.)
+  add_compile_options(-fsanitize=thread -fno-omit-frame-pointer -g1 -O1)
   add_link_options(-fsanitize=thread)
 elseif(NOT DGMAP_SANITIZE STREQUAL "")
   message(FATAL_ERROR "DGMAP_SANITIZE must be address or thread, not '${DGMAP_SANITIZE}'")

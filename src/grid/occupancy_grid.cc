@@ -8,6 +8,17 @@
 
 #include "grid/patch_pool.h"
 
+#if defined(__SANITIZE_THREAD__)  // GCC
+#define DGMAP_THREAD_SANITIZER 1
+#elif defined(__has_feature)
+#if __has_feature(thread_sanitizer)  // Clang
+#define DGMAP_THREAD_SANITIZER 1
+#endif
+#endif
+#ifndef DGMAP_THREAD_SANITIZER
+#define DGMAP_THREAD_SANITIZER 0
+#endif
+
 namespace dgmap::grid {
 
 namespace {
@@ -112,9 +123,17 @@ Cell& OccupancyGrid::Mutable(CellIndex c) {
   } else if (patch.use_count() > 1) {
     patch = NewPatch(*patch);  // copy-on-write: the shared original stays untouched
   } else {
-    // Sole owner: pairs with the release in the other owner's reference drop, so its last reads of
-    // this patch happen before our writes.
+    // Sole owner: every other owner dropped its reference with a release decrement of the count
+    // (libstdc++'s shared_ptr: an acq_rel fetch_add), and use_count() read the last of them; this
+    // acquire pairs with it, so their reads of the patch (a copy, matching) happen before our
+    // writes. ThreadSanitizer does not model a standalone fence, so in its builds the acquire is
+    // an operation it does model: an acq_rel increment of that same count (a copy of the handle,
+    // dropped at once), which synchronises with those decrements as the fence does.
+#if DGMAP_THREAD_SANITIZER
+    { [[maybe_unused]] const std::shared_ptr<Patch> acquire = patch; }
+#else
     std::atomic_thread_fence(std::memory_order_acquire);
+#endif
   }
   return patch->at(c.x & kPatchMask, c.y & kPatchMask);
 }
