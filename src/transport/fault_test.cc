@@ -12,6 +12,7 @@
 #include "testing/processes.h"
 #include "testing/tcp_relay.h"
 #include "testing/temporary_directory.h"
+#include "testing/test_scale.h"
 #include "testing/transport_support.h"
 #include "transport/distributed_backend.h"
 #include "transport/link.h"
@@ -50,7 +51,9 @@ BackendOptions Through(std::vector<std::string> endpoints) {
 }
 
 TEST(Faults, AWorkerStoppedAndContinuedMidRunChangesNoBit) {
-  const std::vector<geometry::SensorFrame> frames = Frames(600);
+  // At the test scale (testing/test_scale.h), the fault at the same fractions of the run.
+  const std::vector<geometry::SensorFrame> frames = Frames(dgmap::testing::Scaled(600));
+  const std::size_t stop_at = frames.size() / 4, continue_at = frames.size() * 2 / 3;  // 150, 400
   const test::RunRecord expected = Classical(frames);
   for (bool stateful : {false, true}) {
     std::vector<WorkerProcess> workers = test::SpawnWorkers(2);
@@ -59,8 +62,8 @@ TEST(Faults, AWorkerStoppedAndContinuedMidRunChangesNoBit) {
                  : MakeBackend(Through<StatelessOptions>(test::Endpoints(workers)));
     std::optional<dgmap::testing::Suspended> stopped;
     const test::RunRecord record = test::Run(*backend, frames, Options(), [&](std::size_t frame) {
-      if (frame == 150) stopped.emplace(workers[0].pid());
-      if (frame == 400) stopped.reset();  // SIGCONT
+      if (frame == stop_at) stopped.emplace(workers[0].pid());
+      if (frame == continue_at) stopped.reset();  // SIGCONT
     });
     test::ExpectSameRun(expected, record);
     EXPECT_TRUE(workers[0].Alive());
@@ -68,7 +71,9 @@ TEST(Faults, AWorkerStoppedAndContinuedMidRunChangesNoBit) {
 }
 
 TEST(Faults, ALinkCutAndRestoredMidRunChangesNoBit) {
-  const std::vector<geometry::SensorFrame> frames = Frames(600);
+  // At the test scale (testing/test_scale.h), the fault at the same fractions of the run.
+  const std::vector<geometry::SensorFrame> frames = Frames(dgmap::testing::Scaled(600));
+  const std::size_t cut_at = frames.size() / 4, restore_at = frames.size() / 2;  // 150, 300
   const test::RunRecord expected = Classical(frames);
   for (bool stateful : {false, true}) {
     std::vector<WorkerProcess> workers = test::SpawnWorkers(1);
@@ -77,8 +82,8 @@ TEST(Faults, ALinkCutAndRestoredMidRunChangesNoBit) {
         stateful ? MakeBackend(Through<StatefulOptions>({relay.endpoint()}))
                  : MakeBackend(Through<StatelessOptions>({relay.endpoint()}));
     const test::RunRecord record = test::Run(*backend, frames, Options(), [&](std::size_t frame) {
-      if (frame == 150) relay.Pause();
-      if (frame == 300) relay.CutConnections(), relay.Resume();
+      if (frame == cut_at) relay.Pause();
+      if (frame == restore_at) relay.CutConnections(), relay.Resume();
     });
     test::ExpectSameRun(expected, record);
     EXPECT_GT(relay.counters().connections, 1U) << "the link was never re-established";

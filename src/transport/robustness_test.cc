@@ -15,18 +15,21 @@
 #include "io/log_reader.h"
 #include "testing/paths.h"
 #include "testing/synthetic_room.h"
+#include "testing/test_scale.h"
 #include "testing/transport_support.h"
 #include "transport/distributed_backend.h"
 
 namespace dgmap::transport {
 namespace {
 
-constexpr std::size_t kIntelPrefix = 2000;  // scans of the Intel log (130 processed scans)
+// Scans of the Intel log (130 processed scans), at the test scale (testing/test_scale.h) as are
+// the other runs of Intel below.
+constexpr std::size_t kIntelPrefix = 2000;
 
 const std::vector<geometry::SensorFrame>& IntelPrefix() {
   static const std::vector<geometry::SensorFrame> frames = [] {
     io::Log log = io::ReadLog(dgmap::testing::DatasetsDir() / "intel" / "intel.orig.bag");
-    log.frames.resize(std::min(log.frames.size(), kIntelPrefix));
+    log.frames.resize(std::min(log.frames.size(), dgmap::testing::Scaled(kIntelPrefix)));
     return log.frames;
   }();
   return frames;
@@ -109,7 +112,7 @@ std::vector<WorkerProcess>* IntelIdentity::workers_ = nullptr;
 TEST_P(IntelIdentity, SameAsClassical) {
   const IdentityCase c = GetParam();
   const test::RunRecord& expected = IntelClassical();
-  ASSERT_GT(expected.processed, 100u);
+  ASSERT_GT(expected.processed, 100 * IntelPrefix().size() / kIntelPrefix);
   // The default timeouts: a test machine busy with other tests must not make a worker look dead
   // (that would still give the same result, but not exercise what this test is about).
   std::unique_ptr<DistributedBackend> backend;
@@ -142,12 +145,16 @@ INSTANTIATE_TEST_SUITE_P(K1to4, IntelIdentity,
 
 // --- workers that die, join and come back --------------------------------------------------------
 
-constexpr std::size_t kShortRun = 900;  // ~60 processed scans
+// ~60 processed scans at scale 1; the faults below happen at fractions of it.
+std::size_t ShortRun() {
+  static const std::size_t frames = dgmap::testing::Scaled(900);
+  return frames;
+}
 
 const test::RunRecord& ShortClassical() {
   static const test::RunRecord record = [] {
     filter::InProcessBackend backend;
-    return test::Run(backend, Shorter(kShortRun), IntelOptions());
+    return test::Run(backend, Shorter(ShortRun()), IntelOptions());
   }();
   return record;
 }
@@ -158,8 +165,8 @@ void KillOneWorkerMidRun(Options options_for_endpoints(std::vector<std::string>)
   std::vector<WorkerProcess> workers = test::SpawnWorkers(2);
   auto backend = MakeBackend(options_for_endpoints(test::Endpoints(workers)));
   const test::RunRecord actual =
-      test::Run(*backend, Shorter(kShortRun), IntelOptions(), [&](std::size_t frame) {
-        if (frame == kShortRun / 2) workers[0].Kill();  // SIGKILL: no goodbye, no flushed sockets
+      test::Run(*backend, Shorter(ShortRun()), IntelOptions(), [&](std::size_t frame) {
+        if (frame == ShortRun() / 2) workers[0].Kill();  // SIGKILL: no goodbye, no flushed sockets
       });
   test::ExpectSameRun(ShortClassical(), actual);
   const nlohmann::json accounting = backend->AccountingJson();
@@ -184,8 +191,8 @@ void WorkerJoinsMidRun(Options options_for_endpoints(std::vector<std::string>)) 
   options.join_wait = std::chrono::milliseconds(100);  // do not wait for the one that is not there
   auto backend = MakeBackend(options);
   const test::RunRecord actual =
-      test::Run(*backend, Shorter(kShortRun), IntelOptions(), [&](std::size_t frame) {
-        if (frame == kShortRun / 3) workers.push_back(test::SpawnWorker({"--quiet"}, late_port));
+      test::Run(*backend, Shorter(ShortRun()), IntelOptions(), [&](std::size_t frame) {
+        if (frame == ShortRun() / 3) workers.push_back(test::SpawnWorker({"--quiet"}, late_port));
       });
   test::ExpectSameRun(ShortClassical(), actual);
   const nlohmann::json accounting = backend->AccountingJson();
@@ -205,9 +212,9 @@ TEST(WorkerJoin, StatefulWorkerRestartedMidRunIsResynchronised) {
   const std::string port = workers[1].endpoint().substr(workers[1].endpoint().rfind(':') + 1);
   auto backend = MakeBackend(FastStateful(test::Endpoints(workers)));
   const test::RunRecord actual =
-      test::Run(*backend, Shorter(kShortRun), IntelOptions(), [&](std::size_t frame) {
-        if (frame == kShortRun / 4) workers[1].Kill();
-        if (frame == kShortRun / 3) workers[1] = test::SpawnWorker({"--quiet"}, port);
+      test::Run(*backend, Shorter(ShortRun()), IntelOptions(), [&](std::size_t frame) {
+        if (frame == ShortRun() / 4) workers[1].Kill();
+        if (frame == ShortRun() / 3) workers[1] = test::SpawnWorker({"--quiet"}, port);
       });
   test::ExpectSameRun(ShortClassical(), actual);
   const nlohmann::json accounting = backend->AccountingJson();
@@ -220,7 +227,7 @@ TEST(WorkerJoin, StatefulWorkerRestartedMidRunIsResynchronised) {
 
 TEST(SharedWorker, TwoMainRobotsShareOneStatelessWorker) {
   std::vector<WorkerProcess> workers = test::SpawnWorkers(1);
-  const auto frames = Shorter(600);
+  const auto frames = Shorter(dgmap::testing::Scaled(600));
   filter::SlamOptions first = IntelOptions(12), second = IntelOptions(12);
   first.filter.seed = 1;
   second.filter.seed = 2;  // different particles: a mixed-up patch cache would show
@@ -375,7 +382,7 @@ TEST(StatelessWorker, PackagesCompleteWithAnEmptyPatchCache) {
   options.endpoints = test::Endpoints(workers);
   options.request_timeout = options.join_wait = std::chrono::minutes(2);  // as above
   auto backend = MakeBackend(options);
-  test::ExpectSameRun(ShortClassical(), test::Run(*backend, Shorter(kShortRun), IntelOptions()));
+  test::ExpectSameRun(ShortClassical(), test::Run(*backend, Shorter(ShortRun()), IntelOptions()));
   const nlohmann::json accounting = backend->AccountingJson();
   EXPECT_GT(Counter(accounting, "missing_patch_rounds"), 0.0) << accounting.dump(1);
   EXPECT_EQ(Counter(accounting, "worker_failures"), 0.0) << accounting.dump(1);
@@ -442,7 +449,11 @@ TEST(Garbage, StatelessMainRejectsGarbageReplies) {
   options.filter.particles = 6;
   filter::InProcessBackend reference;
   StatelessOptions stateless = FastStateless({liar_endpoint, workers[0].endpoint()});
-  stateless.request_timeout = std::chrono::milliseconds(200);
+  // Every garbage reply is rejected as it arrives (none is of this run) and fails the liar at
+  // once, so the timeout costs nothing here; but a reply that comes after it is never read (the
+  // link is reopened), and a slow liar (a sanitizer build on a loaded machine: 200 ms were once
+  // not enough under TSan) would leave nothing to reject. So: far longer than its latency.
+  stateless.request_timeout = std::chrono::seconds(5);
   const std::uint64_t rejected_before = RejectedFrames();
   {
     auto backend = MakeBackend(stateless);
