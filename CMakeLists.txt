@@ -62,8 +62,11 @@ function(dgmap_test name)
     DGMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
     DGMAP_BINARY_DIR="${PROJECT_BINARY_DIR}")
   # Each test is labelled with its executable's name (ctest -L io_test; scripts/test-sanitize).
+  # A test that skips itself (GTEST_SKIP: not root, no netem) is reported by ctest as skipped,
+  # not as passed.
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60
-    PROPERTIES ENVIRONMENT "DGMAP_DATASETS=${DGMAP_DATASETS_DIR}" LABELS ${name})
+    PROPERTIES ENVIRONMENT "DGMAP_DATASETS=${DGMAP_DATASETS_DIR}" LABELS ${name}
+      SKIP_REGULAR_EXPRESSION "\\[  SKIPPED \\]")
 endfunction()
 include(GoogleTest)
 

@@ -14,7 +14,6 @@
 
 #include "testing/paths.h"
 #include "testing/temporary_directory.h"
-#include "testing/test_scale.h"
 #include "testing/transport_support.h"
 
 namespace dgmap::transport {
@@ -33,19 +32,12 @@ const dgmap::testing::TemporaryDirectory& Scratch() {
   return directory;
 }
 
-// The scans of each run, at the test scale (testing/test_scale.h).
-std::size_t Scans() {
-  static const std::size_t scans = dgmap::testing::Scaled(700);
-  return scans;
-}
-
 std::filesystem::path RunDgmap(const std::string& name, const std::string& mode_arguments) {
   const std::filesystem::path out = Scratch() / name;
   const std::string command =
       test::DgmapProgram().string() + " run " +
       (dgmap::testing::DatasetsDir() / "intel" / "intel.orig.bag").string() + " --out " +
-      out.string() + " --particles 20 --max-scans " + std::to_string(Scans()) +
-      " --seed 3 --quiet " + mode_arguments;
+      out.string() + " --particles 20 --max-scans 700 --seed 3 --quiet " + mode_arguments;
   EXPECT_EQ(std::system(command.c_str()), 0) << command;
   return out;
 }

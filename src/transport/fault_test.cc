@@ -71,9 +71,10 @@ TEST(Faults, AWorkerStoppedAndContinuedMidRunChangesNoBit) {
 }
 
 TEST(Faults, ALinkCutAndRestoredMidRunChangesNoBit) {
-  // At the test scale (testing/test_scale.h), the fault at the same fractions of the run.
-  const std::vector<geometry::SensorFrame> frames = Frames(dgmap::testing::Scaled(600));
-  const std::size_t cut_at = frames.size() / 4, restore_at = frames.size() / 2;  // 150, 300
+  // Not at the test scale: the link must come back while the run goes on, which a shorter run in
+  // a fast build can end first.
+  const std::vector<geometry::SensorFrame> frames = Frames(600);
+  const std::size_t cut_at = 150, restore_at = 300;
   const test::RunRecord expected = Classical(frames);
   for (bool stateful : {false, true}) {
     std::vector<WorkerProcess> workers = test::SpawnWorkers(1);

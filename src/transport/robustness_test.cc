@@ -9,6 +9,7 @@
 #include <unistd.h>
 
 #include <atomic>
+#include <map>
 #include <random>
 #include <thread>
 
@@ -22,14 +23,12 @@
 namespace dgmap::transport {
 namespace {
 
-// Scans of the Intel log (130 processed scans), at the test scale (testing/test_scale.h) as are
-// the other runs of Intel below.
-constexpr std::size_t kIntelPrefix = 2000;
+constexpr std::size_t kIntelPrefix = 2000;  // scans of the Intel log (130 processed scans)
 
 const std::vector<geometry::SensorFrame>& IntelPrefix() {
   static const std::vector<geometry::SensorFrame> frames = [] {
     io::Log log = io::ReadLog(dgmap::testing::DatasetsDir() / "intel" / "intel.orig.bag");
-    log.frames.resize(std::min(log.frames.size(), dgmap::testing::Scaled(kIntelPrefix)));
+    log.frames.resize(std::min(log.frames.size(), kIntelPrefix));
     return log.frames;
   }();
   return frames;
@@ -112,7 +111,7 @@ std::vector<WorkerProcess>* IntelIdentity::workers_ = nullptr;
 TEST_P(IntelIdentity, SameAsClassical) {
   const IdentityCase c = GetParam();
   const test::RunRecord& expected = IntelClassical();
-  ASSERT_GT(expected.processed, 100 * IntelPrefix().size() / kIntelPrefix);
+  ASSERT_GT(expected.processed, 100u);
   // The default timeouts: a test machine busy with other tests must not make a worker look dead
   // (that would still give the same result, but not exercise what this test is about).
   std::unique_ptr<DistributedBackend> backend;
@@ -145,18 +144,24 @@ INSTANTIATE_TEST_SUITE_P(K1to4, IntelIdentity,
 
 // --- workers that die, join and come back --------------------------------------------------------
 
-// ~60 processed scans at scale 1; the faults below happen at fractions of it.
+constexpr std::size_t kShortRun = 900;  // ~60 processed scans
+
+// The run of the tests of workers that die, join and come back, at the test scale
+// (testing/test_scale.h), their events at the same fractions of it.
 std::size_t ShortRun() {
-  static const std::size_t frames = dgmap::testing::Scaled(900);
+  static const std::size_t frames = dgmap::testing::Scaled(kShortRun);
   return frames;
 }
 
-const test::RunRecord& ShortClassical() {
-  static const test::RunRecord record = [] {
+// The classical run of the first `frames` frames, computed once.
+const test::RunRecord& ShortClassical(std::size_t frames = ShortRun()) {
+  static std::map<std::size_t, test::RunRecord> records;
+  auto record = records.find(frames);
+  if (record == records.end()) {
     filter::InProcessBackend backend;
-    return test::Run(backend, Shorter(ShortRun()), IntelOptions());
-  }();
-  return record;
+    record = records.emplace(frames, test::Run(backend, Shorter(frames), IntelOptions())).first;
+  }
+  return record->second;
 }
 
 template <typename Options>
@@ -382,7 +387,9 @@ TEST(StatelessWorker, PackagesCompleteWithAnEmptyPatchCache) {
   options.endpoints = test::Endpoints(workers);
   options.request_timeout = options.join_wait = std::chrono::minutes(2);  // as above
   auto backend = MakeBackend(options);
-  test::ExpectSameRun(ShortClassical(), test::Run(*backend, Shorter(ShortRun()), IntelOptions()));
+  // The full run, at any test scale: a shorter one may resample too little to miss a patch.
+  test::ExpectSameRun(ShortClassical(kShortRun),
+                      test::Run(*backend, Shorter(kShortRun), IntelOptions()));
   const nlohmann::json accounting = backend->AccountingJson();
   EXPECT_GT(Counter(accounting, "missing_patch_rounds"), 0.0) << accounting.dump(1);
   EXPECT_EQ(Counter(accounting, "worker_failures"), 0.0) << accounting.dump(1);
