@@ -9,12 +9,14 @@
 #include <unistd.h>
 
 #include <atomic>
+#include <map>
 #include <random>
 #include <thread>
 
 #include "io/log_reader.h"
 #include "testing/paths.h"
 #include "testing/synthetic_room.h"
+#include "testing/test_scale.h"
 #include "testing/transport_support.h"
 #include "transport/distributed_backend.h"
 
@@ -144,12 +146,22 @@ INSTANTIATE_TEST_SUITE_P(K1to4, IntelIdentity,
 
 constexpr std::size_t kShortRun = 900;  // ~60 processed scans
 
-const test::RunRecord& ShortClassical() {
-  static const test::RunRecord record = [] {
+// The run of the tests of workers that die, join and come back, at the test scale
+// (testing/test_scale.h), their events at the same fractions of it.
+std::size_t ShortRun() {
+  static const std::size_t frames = dgmap::testing::Scaled(kShortRun);
+  return frames;
+}
+
+// The classical run of the first `frames` frames, computed once.
+const test::RunRecord& ShortClassical(std::size_t frames = ShortRun()) {
+  static std::map<std::size_t, test::RunRecord> records;
+  auto record = records.find(frames);
+  if (record == records.end()) {
     filter::InProcessBackend backend;
-    return test::Run(backend, Shorter(kShortRun), IntelOptions());
-  }();
-  return record;
+    record = records.emplace(frames, test::Run(backend, Shorter(frames), IntelOptions())).first;
+  }
+  return record->second;
 }
 
 template <typename Options>
@@ -158,8 +170,8 @@ void KillOneWorkerMidRun(Options options_for_endpoints(std::vector<std::string>)
   std::vector<WorkerProcess> workers = test::SpawnWorkers(2);
   auto backend = MakeBackend(options_for_endpoints(test::Endpoints(workers)));
   const test::RunRecord actual =
-      test::Run(*backend, Shorter(kShortRun), IntelOptions(), [&](std::size_t frame) {
-        if (frame == kShortRun / 2) workers[0].Kill();  // SIGKILL: no goodbye, no flushed sockets
+      test::Run(*backend, Shorter(ShortRun()), IntelOptions(), [&](std::size_t frame) {
+        if (frame == ShortRun() / 2) workers[0].Kill();  // SIGKILL: no goodbye, no flushed sockets
       });
   test::ExpectSameRun(ShortClassical(), actual);
   const nlohmann::json accounting = backend->AccountingJson();
@@ -184,8 +196,8 @@ void WorkerJoinsMidRun(Options options_for_endpoints(std::vector<std::string>)) 
   options.join_wait = std::chrono::milliseconds(100);  // do not wait for the one that is not there
   auto backend = MakeBackend(options);
   const test::RunRecord actual =
-      test::Run(*backend, Shorter(kShortRun), IntelOptions(), [&](std::size_t frame) {
-        if (frame == kShortRun / 3) workers.push_back(test::SpawnWorker({"--quiet"}, late_port));
+      test::Run(*backend, Shorter(ShortRun()), IntelOptions(), [&](std::size_t frame) {
+        if (frame == ShortRun() / 3) workers.push_back(test::SpawnWorker({"--quiet"}, late_port));
       });
   test::ExpectSameRun(ShortClassical(), actual);
   const nlohmann::json accounting = backend->AccountingJson();
@@ -205,9 +217,9 @@ TEST(WorkerJoin, StatefulWorkerRestartedMidRunIsResynchronised) {
   const std::string port = workers[1].endpoint().substr(workers[1].endpoint().rfind(':') + 1);
   auto backend = MakeBackend(FastStateful(test::Endpoints(workers)));
   const test::RunRecord actual =
-      test::Run(*backend, Shorter(kShortRun), IntelOptions(), [&](std::size_t frame) {
-        if (frame == kShortRun / 4) workers[1].Kill();
-        if (frame == kShortRun / 3) workers[1] = test::SpawnWorker({"--quiet"}, port);
+      test::Run(*backend, Shorter(ShortRun()), IntelOptions(), [&](std::size_t frame) {
+        if (frame == ShortRun() / 4) workers[1].Kill();
+        if (frame == ShortRun() / 3) workers[1] = test::SpawnWorker({"--quiet"}, port);
       });
   test::ExpectSameRun(ShortClassical(), actual);
   const nlohmann::json accounting = backend->AccountingJson();
@@ -220,7 +232,7 @@ TEST(WorkerJoin, StatefulWorkerRestartedMidRunIsResynchronised) {
 
 TEST(SharedWorker, TwoMainRobotsShareOneStatelessWorker) {
   std::vector<WorkerProcess> workers = test::SpawnWorkers(1);
-  const auto frames = Shorter(600);
+  const auto frames = Shorter(dgmap::testing::Scaled(600));
   filter::SlamOptions first = IntelOptions(12), second = IntelOptions(12);
   first.filter.seed = 1;
   second.filter.seed = 2;  // different particles: a mixed-up patch cache would show
@@ -375,7 +387,9 @@ TEST(StatelessWorker, PackagesCompleteWithAnEmptyPatchCache) {
   options.endpoints = test::Endpoints(workers);
   options.request_timeout = options.join_wait = std::chrono::minutes(2);  // as above
   auto backend = MakeBackend(options);
-  test::ExpectSameRun(ShortClassical(), test::Run(*backend, Shorter(kShortRun), IntelOptions()));
+  // The full run, at any test scale: a shorter one may resample too little to miss a patch.
+  test::ExpectSameRun(ShortClassical(kShortRun),
+                      test::Run(*backend, Shorter(kShortRun), IntelOptions()));
   const nlohmann::json accounting = backend->AccountingJson();
   EXPECT_GT(Counter(accounting, "missing_patch_rounds"), 0.0) << accounting.dump(1);
   EXPECT_EQ(Counter(accounting, "worker_failures"), 0.0) << accounting.dump(1);
@@ -442,7 +456,11 @@ TEST(Garbage, StatelessMainRejectsGarbageReplies) {
   options.filter.particles = 6;
   filter::InProcessBackend reference;
   StatelessOptions stateless = FastStateless({liar_endpoint, workers[0].endpoint()});
-  stateless.request_timeout = std::chrono::milliseconds(200);
+  // Every garbage reply is rejected as it arrives (none is of this run) and fails the liar at
+  // once, so the timeout costs nothing here; but a reply that comes after it is never read (the
+  // link is reopened), and a slow liar (a sanitizer build on a loaded machine: 200 ms were once
+  // not enough under TSan) would leave nothing to reject. So: far longer than its latency.
+  stateless.request_timeout = std::chrono::seconds(5);
   const std::uint64_t rejected_before = RejectedFrames();
   {
     auto backend = MakeBackend(stateless);
